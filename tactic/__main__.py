@@ -1,0 +1,5 @@
+import sys
+
+from tactic.cli import main
+
+sys.exit(main())

@@ -1,0 +1,52 @@
+"""Joint-space compliant (impedance) tracking of commanded joint velocities.
+
+The planner commands joint velocities ``u`` (rad/s) at 40 Hz; this law runs at the physics
+rate (1 kHz) below it, as in the paper's stack. A desired configuration integrates the
+command, ``q_des <- q_des + dt u``, but is kept within ``max_error`` of the measured ``q``:
+when a link is blocked by contact the reference cannot wind up, so the torque (and thus the
+contact force) stays bounded by ``kp * max_error + kd * |u|`` per joint. Gravity is
+compensated by MuJoCo's body ``gravcomp``, as the real Gen3's own controller does.
+
+    tau = kp (q_des - q) + kd (u - qd),   clipped to the actuator limits.
+
+(robosuite 1.5.2's JOINT_VELOCITY controller cannot be constructed: it assigns a read-only
+property. This is our replacement.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class ImpedanceConfig:
+    """Gains of the joint-space compliant controller (per joint, base to hand)."""
+
+    kp: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 25.0, 25.0, 25.0)  # N m / rad
+    kd: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 4.0, 4.0, 4.0)  # N m s / rad
+    max_error: float = 0.08  # rad, |q_des - q| bound (anti wind-up under contact)
+
+
+class JointImpedance:
+    """Stateful velocity-to-torque law; one instance per environment."""
+
+    def __init__(self, cfg: ImpedanceConfig, torque_limit: np.ndarray) -> None:
+        self.cfg = cfg
+        self.kp = np.asarray(cfg.kp, dtype=np.float64)
+        self.kd = np.asarray(cfg.kd, dtype=np.float64)
+        self.torque_limit = np.asarray(torque_limit, dtype=np.float64)
+        self.q_des: np.ndarray | None = None
+
+    def reset(self, q: np.ndarray) -> None:
+        self.q_des = np.array(q, dtype=np.float64)
+
+    def torque(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """Joint torques (n,) N m for one physics step of length ``dt`` (s)."""
+        if self.q_des is None:
+            raise RuntimeError("call reset(q) before torque()")
+        e = np.clip(self.q_des + dt * u - q, -self.cfg.max_error, self.cfg.max_error)
+        self.q_des = q + e
+        tau = self.kp * e + self.kd * (u - qd)
+        return np.clip(tau, -self.torque_limit, self.torque_limit)

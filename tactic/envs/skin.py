@@ -1,0 +1,153 @@
+"""Simulated tactile skin: MuJoCo contacts to per-taxel normal forces.
+
+Why not MuJoCo ``touch`` sensors: a contact point lies midway through the penetration, i.e.
+inside the link's surface, and can fall between thin sensor sites, so a touch sensor may read
+zero for a real contact. Instead every contact between the arm and the scene is attributed to
+a pad by geometry in the pad's own frame (tangent t1 along the link axis, t2, outward normal
+n): the point must lie within the pad's square (plus a tangential tolerance) and within a
+band around the pad plane (``depth_in`` below, ``depth_out`` above, for the penetration).
+If several pads qualify, the one whose centre is nearest in the tangent plane wins. Contacts
+that hit no pad are not sensed, the real skin's coverage limit; their total is reported so a
+user can see how much force the skin missed.
+
+Optional sensor realism (all off by default): white noise, a per-pad offset drawn at reset,
+and the real driver's filtering (a running median, then a first-order low-pass).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from tactic.robots import Robot
+
+
+@dataclass
+class SkinConfig:
+    """Contact attribution and sensor realism."""
+
+    tangent_tol: float = 0.004  # m, accepted beyond the pad edge
+    depth_in: float = 0.02  # m, contact points this far inside the pad plane still count
+    depth_out: float = 0.01  # m, and this far outside (the hull can sit proud of the pad)
+    noise_std: float = 0.0  # N, white noise per reading
+    offset_std: float = 0.0  # N, per-pad constant offset, redrawn at reset
+    median_window: int = 1  # readings, 1 disables the median filter
+    lowpass_alpha: float = 1.0  # y += alpha (x - y); 1 disables the low-pass
+
+
+class ForceFilter:
+    """The skin driver's filter: running median over ``window`` readings, then a low-pass.
+
+    Args:
+        n: channels.
+        window: median window length (1 = off).
+        alpha: low-pass gain in (0, 1] (1 = off).
+    """
+
+    def __init__(self, n: int, window: int = 1, alpha: float = 1.0) -> None:
+        if window < 1 or not 0 < alpha <= 1:
+            raise ValueError(f"need window >= 1 and 0 < alpha <= 1, got {window}, {alpha}")
+        self.n, self.window, self.alpha = n, window, alpha
+        self.reset()
+
+    def reset(self) -> None:
+        self._hist: deque[np.ndarray] = deque(maxlen=self.window)
+        self._y: np.ndarray | None = None
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        self._hist.append(np.asarray(x, dtype=np.float64))
+        med = np.median(np.stack(self._hist), axis=0) if self.window > 1 else self._hist[-1]
+        self._y = med.copy() if self._y is None else self._y + self.alpha * (med - self._y)
+        return self._y.copy()
+
+
+class Skin:
+    """Reads per-taxel normal forces (N) from a MuJoCo model and data.
+
+    Args:
+        model: compiled scene containing the robot's link bodies.
+        robot: the robot whose :class:`~tactic.robots.TaxelLayout` defines the pads.
+        robot_bodies: body ids that belong to the arm (contacts between two arm bodies are
+            ignored; contacts with anything else are sensed).
+        cfg: attribution tolerances and sensor realism.
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, robot: Robot, robot_bodies: np.ndarray, cfg: SkinConfig
+    ) -> None:
+        self.cfg = cfg
+        lay = robot.layout
+        t1, t2 = lay.tangents()
+        self.n = lay.n
+        self.body = np.array([model.body(name).id for name in lay.links])  # (N_s,)
+        self.centre = lay.positions.numpy()  # (N_s, 3), link frame
+        self.frame = np.stack([t1.numpy(), t2.numpy(), lay.normals.numpy()], 1)  # (N_s, 3, 3)
+        self.half = np.array(lay.pad_size) / 2
+        self._is_robot = np.zeros(model.nbody, bool)
+        self._is_robot[robot_bodies] = True
+        self._pads_of_body = {int(b): np.flatnonzero(self.body == b) for b in np.unique(self.body)}
+        self.filter = ForceFilter(self.n, cfg.median_window, cfg.lowpass_alpha)
+        self._offset = np.zeros(self.n)
+        self._force6 = np.zeros(6)
+        self.unsensed = 0.0  # N, total normal force of the last read outside every pad
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.filter.reset()
+        self._offset = rng.normal(0.0, self.cfg.offset_std, self.n) if self.cfg.offset_std else 0
+        self._offset = np.zeros(self.n) + self._offset
+
+    def attribute(self, body: int, point_world: np.ndarray, data: mujoco.MjData) -> int:
+        """The pad index hit by a contact at ``point_world`` on arm body ``body``, or -1."""
+        pads = self._pads_of_body.get(int(body))
+        if pads is None:
+            return -1
+        R, p = data.xmat[body].reshape(3, 3), data.xpos[body]
+        local = R.T @ (point_world - p)  # (3,) in the link frame
+        # coordinates of the point in each pad frame: (K, 3) = (t1, t2, n) components
+        rel = np.einsum("kji,kj->ki", self.frame[pads], local[None] - self.centre[pads])
+        inside = (
+            (np.abs(rel[:, 0]) <= self.half[0] + self.cfg.tangent_tol)
+            & (np.abs(rel[:, 1]) <= self.half[1] + self.cfg.tangent_tol)
+            & (rel[:, 2] >= -self.cfg.depth_in)
+            & (rel[:, 2] <= self.cfg.depth_out)
+        )
+        if not inside.any():
+            return -1
+        dist = np.where(inside, np.hypot(rel[:, 0], rel[:, 1]), np.inf)
+        return int(pads[np.argmin(dist)])
+
+    def contact_forces(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """Noise-free normal force per pad, (N_s,) N; sets :attr:`unsensed`."""
+        forces = np.zeros(self.n)
+        self.unsensed = 0.0
+        for i in range(data.ncon):
+            con = data.contact[i]
+            if con.exclude != 0 or con.efc_address < 0:
+                continue
+            b1, b2 = model.geom_bodyid[con.geom1], model.geom_bodyid[con.geom2]
+            r1, r2 = self._is_robot[b1], self._is_robot[b2]
+            if r1 == r2:  # arm-arm or scene-scene
+                continue
+            mujoco.mj_contactForce(model, data, i, self._force6)
+            fn = abs(self._force6[0])
+            k = self.attribute(b1 if r1 else b2, con.pos, data)
+            if k >= 0:
+                forces[k] += fn
+            else:
+                self.unsensed += fn
+        return forces
+
+    def read(
+        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        """Skin reading (N_s,) in N, float32: contact forces plus the configured realism."""
+        f = self.contact_forces(model, data)
+        if self.cfg.noise_std and rng is not None:
+            f = f + rng.normal(0.0, self.cfg.noise_std, self.n)
+        f = f + self._offset
+        f = self.filter(f)
+        # a force-sensing resistor cannot read a pull
+        return np.clip(f, 0.0, None).astype(np.float32)

@@ -1,0 +1,69 @@
+"""The one vocabulary of the package: every TensorDict key lives here.
+
+Producers (simulated environments, datasets, the real robot) and consumers
+(models, planners, evaluation) import these constants instead of writing key
+strings, so a key is renamed in one place.
+
+Shapes below are per environment step, without batch dimensions.
+
+Segmentation class ids (``("observation", "segmentation")``):
+
+====  ==========  =========================================
+id    name        meaning
+====  ==========  =========================================
+0     BACKGROUND  floor, walls, sky, anything not below
+1     ROBOT       any geom of the arm
+2     OBJECT      task objects the arm may touch (maze poles)
+====  ==========  =========================================
+"""
+
+from __future__ import annotations
+
+N_TAXELS = 22  # N_s, taxels of the Gen3 skin
+N_DOF = 7  # n, arm degrees of freedom
+
+# segmentation class ids
+BACKGROUND = 0
+ROBOT = 1
+OBJECT = 2
+SEGMENTATION_CLASSES = {"background": BACKGROUND, "robot": ROBOT, "object": OBJECT}
+
+OBS = "observation"
+
+# observation entries
+RGB = (OBS, "rgb")  # uint8 (H, W, 3)
+DEPTH = (OBS, "depth")  # float32 (H, W), metres along the optical axis
+SEGMENTATION = (OBS, "segmentation")  # int64 (H, W), ids above
+PROXIMITY = (OBS, "proximity")  # float32 (H, W) in [0, 1], proximity mask M_t
+TACTILE = (OBS, "tactile")  # float32 (22,), taxel normal forces in Newtons
+Q = (OBS, "q")  # float32 (7,), joint positions in rad
+QD = (OBS, "qd")  # float32 (7,), joint velocities in rad/s
+EE_POS = (OBS, "ee_pos")  # float32 (3,), end-effector position in the base frame, m
+EE_QUAT = (OBS, "ee_quat")  # float32 (4,), end-effector orientation, (w, x, y, z)
+
+# goal specification
+GOAL = "goal"
+GOAL_POS = (GOAL, "ee_pos")  # float32 (3,), target end-effector position, m
+GOAL_QUAT = (GOAL, "ee_quat")  # float32 (4,), target end-effector orientation (w, x, y, z)
+GOAL_Q = (GOAL, "q")  # float32 (7,), a joint configuration reaching the target (IK)
+
+# action
+ACTION = "action"  # float32 (7,), commanded joint velocity in rad/s
+
+# per-step outcome (written under "next" by EnvBase.step)
+REWARD = "reward"  # float32 (1,)
+DONE = "done"  # bool (1,)
+TERMINATED = "terminated"  # bool (1,)
+TRUNCATED = "truncated"  # bool (1,)
+
+INFO = "info"
+SUCCESS = (INFO, "success")  # bool (1,), end-effector inside the goal tolerance
+FORCE_VIOLATION = (INFO, "force_violation")  # bool (1,), any taxel above F_safe
+ACTION_CLIPPED = (INFO, "action_clipped")  # bool (1,), the command was clipped to limits
+GOAL_DIST = (INFO, "goal_distance")  # float32 (1,), end-effector distance to goal, m
+UNSENSED_FORCE = (INFO, "unsensed_force")  # float32 (1,), contact force on uncovered regions, N
+
+
+def nxt(key: str | tuple[str, ...]) -> tuple[str, ...]:
+    """The same key under ``"next"``: ``nxt(REWARD) == ("next", "reward")``."""
+    return ("next", *((key,) if isinstance(key, str) else key))

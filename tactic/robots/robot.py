@@ -1,0 +1,348 @@
+"""Batched kinematics of an arm with a tactile skin.
+
+The chain is parsed by pytorch-kinematics from the robot's MJCF; forward kinematics and
+Jacobians are then evaluated by a tensorised recursion over the joints (one batched 4x4
+product per joint, no per-sample loops), which is what planners need for (N, H, 7) rollouts.
+Point Jacobians use ``J[:, j] = z_j x (p - o_j)`` from the same FK pass. Both are checked
+against pytorch-kinematics and against MuJoCo (``mj_jac``) in the tests.
+
+Frames: everything is expressed in the robot base frame, which is the world frame of the
+simulated scenes (the base sits at the origin).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from tactic.robots.assets import DATA_DIR, kinematic_mjcf, kinova3_xml_path
+
+
+@dataclass(frozen=True)
+class TaxelLayout:
+    """A tactile skin as data: one pad per row, in the fixed taxel ordering.
+
+    Attributes:
+        links: link (body) name of each pad, length N_s.
+        groups: mount name of each pad (e.g. ``"forearm"``).
+        positions: (N_s, 3) pad centres in their link frame, m.
+        normals: (N_s, 3) outward unit normals in their link frame.
+        axes: (N_s, 3) long axis of the carrying link, in its frame.
+        pad_size: (width, height) of a pad, m.
+    """
+
+    links: tuple[str, ...]
+    groups: tuple[str, ...]
+    positions: torch.Tensor
+    normals: torch.Tensor
+    axes: torch.Tensor
+    pad_size: tuple[float, float]
+
+    @property
+    def n(self) -> int:
+        return len(self.links)
+
+    def tangents(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pad tangent axes (N_s, 3) each: t1 along the link axis, t2 = n x t1."""
+        n = self.normals
+        t1 = self.axes - (self.axes * n).sum(-1, keepdim=True) * n
+        t1 = t1 / t1.norm(dim=-1, keepdim=True)
+        return t1, torch.cross(n, t1, dim=-1)
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> TaxelLayout:
+        spec = json.loads(Path(path).read_text())
+        rows = spec["taxels"]
+        if [r["index"] for r in rows] != list(range(len(rows))):
+            raise ValueError(f"{path}: taxel indices must be 0..N-1 in order")
+        f64 = torch.float64
+        return cls(
+            links=tuple(r["link"] for r in rows),
+            groups=tuple(r["group"] for r in rows),
+            positions=torch.tensor([r["position"] for r in rows], dtype=f64),
+            normals=torch.nn.functional.normalize(
+                torch.tensor([r["normal"] for r in rows], dtype=f64), dim=-1
+            ),
+            axes=torch.tensor([r["axis"] for r in rows], dtype=f64),
+            pad_size=tuple(spec["pad_size"]),
+        )
+
+
+def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) about a fixed unit ``axis`` (3,) by ``angle`` (...)."""
+    x, y, z = axis.unbind()
+    c, s = torch.cos(angle), torch.sin(angle)
+    C = 1 - c
+    rows = [
+        [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+        [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+        [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+    ]
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+
+class Robot(torch.nn.Module):
+    """A serial arm with a taxel skin; all methods batch over leading dimensions.
+
+    Build one with :func:`load_robot`. Move it with ``.to(device, dtype)`` like any module;
+    inputs must match its dtype and device.
+
+    Attributes:
+        name: registry name.
+        joint_names: the n actuated joints, base to hand.
+        link_names: bodies carried by each joint (link i moves with joints 0..i).
+        ee_link: end-effector frame name.
+        q_min, q_max: (n,) joint limits, rad (continuous joints get +-``continuous_limit``).
+        qd_max: (n,) joint speed limits, rad/s.
+        layout: the :class:`TaxelLayout`.
+
+    Examples:
+        >>> robot = load_robot("kinova3")
+        >>> q = torch.zeros(100, 8, 7)
+        >>> robot.taxel_jacobians(q).shape
+        torch.Size([100, 8, 22, 3, 7])
+    """
+
+    def __init__(
+        self,
+        name: str,
+        xml_path: Path,
+        layout: TaxelLayout,
+        ee_link: str,
+        qd_max: list[float],
+        continuous_limit: float,
+    ) -> None:
+        super().__init__()
+        import pytorch_kinematics as pk
+
+        self.name = name
+        self.xml_path = Path(xml_path)
+        self.layout = layout
+        self.ee_link = ee_link
+        # pytorch-kinematics parses float32 reliably; convert after building (see notes)
+        chain = pk.build_chain_from_mjcf(kinematic_mjcf(self.xml_path)).to(dtype=torch.float64)
+        self.chain = chain
+        self.joint_names = tuple(chain.get_joint_parameter_names())
+        n = len(self.joint_names)
+        frames = chain.forward_kinematics(torch.zeros(1, n, dtype=torch.float64))
+        # links carried by each joint, in chain order
+        links = []
+        for frame_name in frames:
+            f = chain.find_frame(frame_name)
+            if f is not None and f.joint.joint_type != "fixed":
+                links.append(frame_name)
+        if len(links) != n:
+            raise ValueError(f"{xml_path}: expected {n} moving links, found {links}")
+        self.link_names = tuple(links)
+        axes, fixed = [], []
+        prev = torch.eye(4, dtype=torch.float64)
+        for link in links:
+            f = chain.find_frame(link)
+            if not torch.allclose(f.joint.offset.get_matrix().double(), torch.eye(4).double()):
+                raise ValueError(f"{link}: joints off the body origin are not supported")
+            here = frames[link].get_matrix()[0].double()
+            fixed.append(torch.linalg.solve(prev, here))  # parent -> this link at q = 0
+            axes.append(f.joint.axis.double())
+            prev = here
+        ee = frames[ee_link].get_matrix()[0].double()
+        self.register_buffer("_fixed", torch.stack(fixed))  # (n, 4, 4)
+        self.register_buffer("_axes", torch.stack(axes))  # (n, 3)
+        # every Gen3 joint turns about its body's z axis: use the cheap closed form
+        self._z_axes = bool(torch.allclose(self._axes, torch.tensor([0.0, 0.0, 1.0]).double()))
+        self.register_buffer("_ee_offset", torch.linalg.solve(prev, ee))  # last link -> ee
+        lo, hi = (torch.tensor(x, dtype=torch.float64) for x in chain.get_joint_limits())
+        unlimited = (lo == 0) & (hi == 0)
+        self.register_buffer("q_min", torch.where(unlimited, -continuous_limit, lo))
+        self.register_buffer("q_max", torch.where(unlimited, continuous_limit, hi))
+        self.register_buffer("qd_max", torch.tensor(qd_max, dtype=torch.float64))
+        link_of_taxel = torch.tensor([links.index(name) for name in layout.links])
+        self.register_buffer("taxel_link", link_of_taxel)  # (N_s,)
+        self.register_buffer("taxel_pos_local", layout.positions.clone())
+        self.register_buffer("taxel_normal_local", layout.normals.clone())
+        # joint j moves taxel k iff j <= link index of k
+        dep = torch.arange(n)[None, :] <= link_of_taxel[:, None]
+        self.register_buffer("_taxel_dep", dep.double())  # (N_s, n)
+        self.double()
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def n_dof(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def n_taxels(self) -> int:
+        return self.layout.n
+
+    def _check(self, q: torch.Tensor) -> None:
+        if q.shape[-1] != self.n_dof:
+            raise ValueError(f"q must end with {self.n_dof} joints, got shape {tuple(q.shape)}")
+        if q.dtype != self._fixed.dtype or q.device != self._fixed.device:
+            raise TypeError(
+                f"q is {q.dtype} on {q.device} but the robot is {self._fixed.dtype} on "
+                f"{self._fixed.device}; call robot.to(...) first"
+            )
+
+    def link_frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Link rotations (..., n, 3, 3) and origins (..., n, 3) in the base frame.
+
+        Args:
+            q: (..., n) joint positions, rad.
+        """
+        self._check(q)
+        c, s = torch.cos(q), torch.sin(q)
+        rots, origins = [], []
+        R = p = None
+        for j in range(self.n_dof):
+            Fr, Fp = self._fixed[j, :3, :3], self._fixed[j, :3, 3]
+            if self._z_axes:
+                # Fr @ Rz(q): mix the first two columns, keep the third
+                c0, c1, c2 = Fr[:, 0], Fr[:, 1], Fr[:, 2]
+                cj, sj = c[..., j, None], s[..., j, None]
+                local = torch.stack(
+                    [c0 * cj + c1 * sj, c1 * cj - c0 * sj, c2.expand_as(cj * c2)], -1
+                )
+            else:
+                local = Fr @ _axis_angle(self._axes[j], q[..., j])
+            if R is None:
+                R, p = local, Fp.expand(*q.shape[:-1], 3)
+            else:
+                p = p + (R @ Fp[:, None])[..., 0]
+                R = R @ local
+            rots.append(R)
+            origins.append(p)
+        return torch.stack(rots, -3), torch.stack(origins, -2)
+
+    def link_transforms(self, q: torch.Tensor) -> torch.Tensor:
+        """Link poses in the base frame, (..., n, 4, 4) homogeneous transforms."""
+        R, p = self.link_frames(q)
+        T = torch.zeros(*R.shape[:-2], 4, 4, dtype=R.dtype, device=R.device)
+        T[..., :3, :3] = R
+        T[..., :3, 3] = p
+        T[..., 3, 3] = 1
+        return T
+
+    def forward_kinematics(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Link transforms and end-effector transform: ((..., n, 4, 4), (..., 4, 4))."""
+        links = self.link_transforms(q)
+        return links, links[..., -1, :, :] @ self._ee_offset
+
+    def _ee_from_frames(self, R: torch.Tensor, p: torch.Tensor):
+        off = self._ee_offset
+        return p[..., -1, :] + (R[..., -1, :, :] @ off[:3, 3:])[..., 0], R[..., -1, :, :] @ off[
+            :3, :3
+        ]
+
+    # ------------------------------------------------------------ end effector
+    def ee_pose(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """End-effector position (..., 3) in m and rotation matrix (..., 3, 3)."""
+        return self._ee_from_frames(*self.link_frames(q))
+
+    def ee_jacobian(self, q: torch.Tensor) -> torch.Tensor:
+        """Geometric end-effector Jacobian (..., 6, n): linear rows then angular rows."""
+        R, o = self.link_frames(q)
+        p_ee, _ = self._ee_from_frames(R, o)
+        z = self._joint_axes_world(R)
+        lin = torch.cross(z, p_ee[..., None, :] - o, dim=-1)  # (..., n, 3)
+        return torch.cat([lin, z], -1).transpose(-1, -2)
+
+    def _joint_axes_world(self, R: torch.Tensor) -> torch.Tensor:
+        """World joint axes (..., n, 3) from link rotations (..., n, 3, 3)."""
+        if self._z_axes:
+            return R[..., :, 2]
+        return (R @ self._axes[:, :, None])[..., 0]
+
+    # ------------------------------------------------------------------ taxels
+    def _select(self, idx: torch.Tensor | list[int] | None):
+        if idx is None:
+            return self.taxel_link, self.taxel_pos_local, self.taxel_normal_local, self._taxel_dep
+        idx = torch.as_tensor(idx, device=self.taxel_link.device, dtype=torch.long)
+        return (
+            self.taxel_link[idx],
+            self.taxel_pos_local[idx],
+            self.taxel_normal_local[idx],
+            self._taxel_dep[idx],
+        )
+
+    def _taxels_from_frames(self, R: torch.Tensor, o: torch.Tensor, idx=None):
+        link, pos, nrm, dep = self._select(idx)
+        Rk = R[..., link, :, :]  # (..., K, 3, 3)
+        p = (Rk @ pos[:, :, None])[..., 0] + o[..., link, :]
+        n = (Rk @ nrm[:, :, None])[..., 0]
+        return p, n, dep
+
+    def taxel_poses(self, q: torch.Tensor, idx=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Taxel centres (..., K, 3) in m and outward unit normals (..., K, 3), base frame.
+
+        Args:
+            q: (..., n) joint positions.
+            idx: optional taxel indices (K,); all N_s taxels when None.
+        """
+        p, n, _ = self._taxels_from_frames(*self.link_frames(q), idx)
+        return p, n
+
+    def taxel_jacobians(self, q: torch.Tensor, idx=None) -> torch.Tensor:
+        """Translational Jacobians at the taxel centres, (..., K, 3, n)."""
+        return self.taxel_kinematics(q, idx)[2]
+
+    def taxel_kinematics(
+        self, q: torch.Tensor, idx=None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Positions (..., K, 3), outward normals (..., K, 3) and Jacobians (..., K, 3, n)."""
+        R, o = self.link_frames(q)
+        p, n, dep = self._taxels_from_frames(R, o, idx)
+        z = self._joint_axes_world(R)
+        # (..., K, n, 3): column j is z_j x (p_k - o_j), zero for joints after the link
+        cols = torch.cross(z[..., None, :, :], p[..., :, None, :] - o[..., None, :, :], dim=-1)
+        J = (cols * dep[..., None]).transpose(-1, -2)
+        return p, n, J
+
+    def normal_jacobians(self, q: torch.Tensor, idx=None, normals=None) -> torch.Tensor:
+        """Normal Jacobian rows ``Jn_k = n_k^T J_k``, (..., K, n).
+
+        The paper's sign convention: ``n_k`` is the negated outward pad normal, so it points
+        away from the touched object and ``Jn_k u > 0`` is separation.
+
+        Args:
+            q: (..., n) joint positions.
+            idx: optional taxel indices (K,).
+            normals: optional (..., K, 3) contact normals to use instead of the current pad
+                normals (the planner freezes the normals measured at time t).
+        """
+        _, n_out, J = self.taxel_kinematics(q, idx)
+        n_c = -n_out if normals is None else normals
+        return (n_c[..., :, None, :] @ J)[..., 0, :]
+
+    def extra_repr(self) -> str:
+        return f"name={self.name}, n_dof={self.n_dof}, n_taxels={self.n_taxels}"
+
+
+# --------------------------------------------------------------------- registry
+def _kinova3() -> Robot:
+    # Gen3 datasheet: large actuators (joints 1-4) 79.6 deg/s, small (5-7) 69.9 deg/s.
+    qd_max = [1.39, 1.39, 1.39, 1.39, 1.22, 1.22, 1.22]
+    return Robot(
+        name="kinova3",
+        xml_path=kinova3_xml_path(),
+        layout=TaxelLayout.from_json(DATA_DIR / "kinova3_taxels.json"),
+        ee_link="right_hand",
+        qd_max=qd_max,
+        # continuous joints of the Gen3 are bounded to one turn each way for planning
+        continuous_limit=2 * torch.pi,
+    )
+
+
+ROBOTS = {"kinova3": _kinova3}
+
+
+def load_robot(name: str = "kinova3") -> Robot:
+    """Build a registered robot (float64, CPU; use ``.to(...)`` to move it).
+
+    Raises:
+        KeyError: for an unknown name, listing the registered ones.
+    """
+    if name not in ROBOTS:
+        raise KeyError(f"unknown robot {name!r}; known robots: {sorted(ROBOTS)}")
+    return ROBOTS[name]()

@@ -1,0 +1,164 @@
+"""The Maze as a torchrl environment: specs, seeding, resets, bad input, contact forces."""
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from tactic import keys
+from tactic.envs import make
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make("maze", seed=0, images=True, image_size=48)
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def blind_env():
+    e = make("maze", seed=0, images=False)
+    yield e
+    e.close()
+
+
+def test_specs(env, blind_env):
+    check_env_specs(env)
+    check_env_specs(blind_env)
+    td = env.reset()
+    assert td.get(keys.RGB).dtype == torch.uint8 and td.get(keys.RGB).shape == (48, 48, 3)
+    assert td.get(keys.DEPTH).dtype == torch.float32
+    seg = td.get(keys.SEGMENTATION)
+    assert set(seg.unique().tolist()) <= {keys.BACKGROUND, keys.ROBOT, keys.OBJECT}
+    assert (seg == keys.ROBOT).any() and (seg == keys.OBJECT).any()
+    prox = td.get(keys.PROXIMITY)
+    assert prox.min() >= 0 and prox.max() <= 1
+    assert (prox[seg != keys.ROBOT] == 0).all() or td.get(keys.TACTILE).max() > 2
+    assert td.get(keys.TACTILE).shape == (22,)
+    assert keys.RGB not in blind_env.reset()
+
+
+def test_unknown_task():
+    with pytest.raises(KeyError, match="known tasks"):
+        make("mazee")
+
+
+def test_seeding_is_deterministic(blind_env):
+    def episode(seed):
+        blind_env.set_seed(seed)
+        td = blind_env.reset()
+        layout = blind_env.layout["poles"].copy()
+        gen = torch.Generator().manual_seed(1)
+        actions = (torch.rand(15, 7, generator=gen) * 2 - 1) * 0.8
+        qs = []
+        for a in actions:
+            td.set(keys.ACTION, a)
+            td = blind_env.step(td)["next"]
+            qs.append(td.get(keys.Q).clone())
+        return layout, td.get(keys.GOAL_POS).clone(), torch.stack(qs)
+
+    l1, g1, q1 = episode(3)
+    l2, g2, q2 = episode(3)
+    l3, g3, _ = episode(4)
+    assert np.array_equal(l1, l2) and torch.equal(g1, g2) and torch.equal(q1, q2)
+    assert not np.array_equal(l1, l3) and not torch.equal(g1, g3)
+
+
+def test_reset_restores_start(blind_env):
+    blind_env.set_seed(5)
+    td0 = blind_env.reset()
+    td = td0.clone()
+    for _ in range(5):
+        td.set(keys.ACTION, torch.full((7,), 0.5))
+        td = blind_env.step(td)["next"]
+    assert not torch.allclose(td.get(keys.Q), td0.get(keys.Q))
+    blind_env.set_seed(5)
+    td1 = blind_env.reset()
+    assert torch.equal(td1.get(keys.Q), td0.get(keys.Q))
+    assert torch.equal(td1.get(keys.QD), torch.zeros(7))
+    assert not td1.get(keys.DONE).item()
+
+
+def test_goal_is_reachable_and_consistent(blind_env):
+    blind_env.set_seed(7)
+    td = blind_env.reset()
+    p, _ = blind_env.robot.ee_pose(td.get(keys.GOAL_Q).double())
+    assert torch.allclose(p.float(), td.get(keys.GOAL_POS), atol=1e-5)
+    # the goal configuration is (nearly) collision-free after clearing
+    blind_env._place_poles(blind_env.layout["poles"])
+    blind_env._set_arm(blind_env.goal_q)
+    pens = [pen for _, pen, _ in blind_env._robot_pole_penetrations()]
+    assert max(pens, default=0.0) <= blind_env.cfg.goal_clearance + 1e-3
+
+
+def test_bad_actions(blind_env):
+    blind_env.set_seed(0)
+    td = blind_env.reset()
+    qpos = blind_env.data.qpos.copy()
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        a = torch.zeros(7)
+        a[2] = bad
+        td.set(keys.ACTION, a)
+        with pytest.raises(ValueError, match="NaN or inf"):
+            blind_env.step(td)
+        assert np.array_equal(blind_env.data.qpos, qpos)  # untouched
+    td.set(keys.ACTION, torch.full((7,), 10.0))
+    out = blind_env.step(td)["next"]
+    assert out.get(keys.ACTION_CLIPPED).item()
+    qd = out.get(keys.QD)
+    assert (qd.abs() <= blind_env.robot.qd_max.float() * 1.05).all()
+    td = out.clone()
+    td.set(keys.ACTION, torch.zeros(7))
+    assert not blind_env.step(td)["next"].get(keys.ACTION_CLIPPED).item()
+
+
+def test_velocity_tracking(blind_env):
+    """Free-space commands are tracked by the impedance law."""
+    blind_env.set_seed(11)
+    td = blind_env.reset()
+    u = torch.tensor([0.3, -0.2, 0.2, 0.3, -0.3, 0.2, 0.4])
+    for _ in range(12):
+        td.set(keys.ACTION, u)
+        td = blind_env.step(td)["next"]
+    if td.get(keys.TACTILE).max() == 0 and td.get(keys.UNSENSED_FORCE).item() == 0:
+        assert torch.allclose(td.get(keys.QD), u, atol=0.05)
+
+
+def test_pushing_into_poles_gives_bounded_forces(blind_env):
+    """Drive straight at the goal through the poles: contact happens, forces stay bounded."""
+    peak, contact_steps = 0.0, 0
+    for seed in range(3):
+        blind_env.set_seed(seed)
+        td = blind_env.reset()
+        goal = td.get(keys.GOAL_Q)
+        for _ in range(120):
+            td.set(keys.ACTION, (2.0 * (goal - td.get(keys.Q))).clamp(-1.2, 1.2))
+            td = blind_env.step(td)["next"]
+            total = td.get(keys.TACTILE).sum().item() + td.get(keys.UNSENSED_FORCE).item()
+            contact_steps += total > 0
+            peak = max(peak, total)
+            assert np.isfinite(blind_env.data.qpos).all()
+    assert contact_steps > 0
+    assert peak < 300.0  # N: bounded by the compliant law, never an explosion
+
+
+def test_dynamic_poles_move():
+    e = make("maze-dynamic", seed=2, images=False)
+    td = e.reset()
+    start = e.data.mocap_pos[e.ix.pole_mocap[e._dyn]].copy()
+    for _ in range(40):  # 1 s at 1 cm/s: about 1 cm
+        td.set(keys.ACTION, torch.zeros(7))
+        td = e.step(td)["next"]
+    moved = np.abs(e.data.mocap_pos[e.ix.pole_mocap[e._dyn]] - start)
+    assert len(e._dyn) == 4
+    # at most 1 cm in 1 s (less where the triangle wave turned around), only along y
+    assert (moved[:, 1] <= 0.0101).all() and moved[:, 1].mean() > 0.005
+    assert np.allclose(moved[:, [0, 2]], 0)
+    home = e._pole_home[e._dyn]
+    for _ in range(200):  # 5 s more: never beyond the 3 cm amplitude
+        td.set(keys.ACTION, torch.zeros(7))
+        td = e.step(td)["next"]
+        off = e.data.mocap_pos[e.ix.pole_mocap[e._dyn]] - home
+        assert (np.abs(off[:, 1]) <= 0.03 + 1e-9).all()
+    e.close()

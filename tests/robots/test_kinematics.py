@@ -1,0 +1,140 @@
+"""Batched kinematics against MuJoCo itself, pytorch-kinematics and finite differences."""
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from tactic.envs.scene import TAXEL_PREFIX
+from tactic.robots import load_robot
+
+
+def _random_q(robot, n, seed=0):
+    rng = np.random.default_rng(seed)
+    lo = np.maximum(robot.q_min.numpy(), -np.pi)
+    hi = np.minimum(robot.q_max.numpy(), np.pi)
+    return rng.uniform(lo, hi, (n, robot.n_dof))
+
+
+def _mj_at(scene, q):
+    model, data, ix = scene
+    data.qpos[:] = 0
+    data.qpos[ix.robot_qpos] = q
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    return model, data
+
+
+def test_layout(robot):
+    lay = robot.layout
+    assert lay.n == 22
+    counts = {g: lay.groups.count(g) for g in dict.fromkeys(lay.groups)}
+    assert counts == {"upper_arm": 6, "forearm": 6, "wrist_1": 5, "wrist_2": 5}
+    assert lay.pad_size == (0.0508, 0.0508)
+    # ordering runs from the base to the hand
+    links = [robot.link_names.index(name) for name in lay.links]
+    assert links == sorted(links)
+    assert torch.allclose(lay.normals.norm(dim=-1), torch.ones(22, dtype=torch.float64))
+    t1, t2 = lay.tangents()
+    assert (t1 * lay.normals).sum(-1).abs().max() < 1e-12
+    assert (t2 * lay.normals).sum(-1).abs().max() < 1e-12
+
+
+def test_against_mujoco(robot, scene):
+    """Taxel positions/normals vs MuJoCo sites, Jacobians vs mj_jac, to 1e-5 (float64)."""
+    qs = _random_q(robot, 25)
+    P, N, J = robot.taxel_kinematics(torch.tensor(qs))
+    pe, Re = robot.ee_pose(torch.tensor(qs))
+    Je = robot.ee_jacobian(torch.tensor(qs))
+    R_links, o_links = robot.link_frames(torch.tensor(qs))
+    for i, q in enumerate(qs):
+        model, data = _mj_at(scene, q)
+        for j, link in enumerate(robot.link_names):
+            b = model.body(link).id
+            np.testing.assert_allclose(o_links[i, j].numpy(), data.xpos[b], atol=1e-5)
+            np.testing.assert_allclose(R_links[i, j].numpy().ravel(), data.xmat[b], atol=1e-5)
+        for k in range(robot.n_taxels):
+            s = model.site(f"{TAXEL_PREFIX}{k}").id
+            np.testing.assert_allclose(P[i, k].numpy(), data.site_xpos[s], atol=1e-5)
+            # the site's z axis is the pad's outward normal
+            np.testing.assert_allclose(N[i, k].numpy(), data.site_xmat[s][[2, 5, 8]], atol=1e-5)
+            jac = np.zeros((3, model.nv))
+            mujoco.mj_jac(model, data, jac, None, P[i, k].numpy(), model.site_bodyid[s])
+            np.testing.assert_allclose(J[i, k].numpy(), jac[:, robot_dofs(model, robot)], atol=1e-5)
+        b = model.body(robot.ee_link).id
+        np.testing.assert_allclose(pe[i].numpy(), data.xpos[b], atol=1e-5)
+        np.testing.assert_allclose(Re[i].numpy().ravel(), data.xmat[b], atol=1e-5)
+        jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        mujoco.mj_jacBody(model, data, jp, jr, b)
+        dofs = robot_dofs(model, robot)
+        np.testing.assert_allclose(Je[i].numpy(), np.vstack([jp[:, dofs], jr[:, dofs]]), atol=1e-5)
+
+
+def robot_dofs(model, robot):
+    return [model.jnt_dofadr[model.joint(n).id] for n in robot.joint_names]
+
+
+def test_against_pytorch_kinematics(robot):
+    q = torch.tensor(_random_q(robot, 16, seed=1))
+    frames = robot.chain.forward_kinematics(q)
+    T = robot.link_transforms(q)
+    for j, link in enumerate(robot.link_names):
+        assert torch.allclose(T[:, j], frames[link].get_matrix().double(), atol=1e-6)
+    _, T_ee = robot.forward_kinematics(q)
+    assert torch.allclose(T_ee, frames[robot.ee_link].get_matrix().double(), atol=1e-6)
+
+
+def test_batched_shapes_subsets_and_dtypes(robot):
+    q = torch.tensor(_random_q(robot, 30, seed=2)).reshape(5, 6, 7)
+    J = robot.taxel_jacobians(q)
+    assert J.shape == (5, 6, 22, 3, 7)
+    idx = [3, 11, 20]
+    assert torch.equal(robot.taxel_jacobians(q, idx), J[..., idx, :, :])
+    r32 = load_robot("kinova3").float()
+    J32 = r32.taxel_jacobians(q.float())
+    assert J32.dtype == torch.float32
+    assert torch.allclose(J32.double(), J, atol=1e-5)
+    with pytest.raises(TypeError, match="robot.to"):
+        r32.taxel_jacobians(q)  # float64 input to a float32 robot
+    with pytest.raises(ValueError, match="7 joints"):
+        robot.taxel_jacobians(q[..., :6])
+
+
+def test_jacobian_matches_finite_differences(robot):
+    q = torch.tensor(_random_q(robot, 4, seed=3))
+    J = robot.taxel_jacobians(q)
+    h = 1e-6
+    for j in range(robot.n_dof):
+        dq = torch.zeros(7, dtype=torch.float64)
+        dq[j] = h
+        p_plus, _ = robot.taxel_poses(q + dq)
+        p_minus, _ = robot.taxel_poses(q - dq)
+        fd = (p_plus - p_minus) / (2 * h)
+        assert torch.allclose(fd, J[..., j], atol=1e-7)
+
+
+def test_normal_jacobian_sign_convention(robot):
+    """``Jn u > 0`` moves the pad against its outward normal: away from a touching object."""
+    q = torch.tensor(_random_q(robot, 8, seed=4))
+    Jn = robot.normal_jacobians(q)  # (8, 22, 7)
+    p0, n_out = robot.taxel_poses(q)
+    dt = 1e-6
+    for k in (0, 7, 14, 21):
+        u = Jn[:, k] / Jn[:, k].norm(dim=-1, keepdim=True)  # separating direction
+        p1, _ = robot.taxel_poses(q + dt * u)
+        v_out = ((p1[:, k] - p0[:, k]) * n_out[:, k]).sum(-1) / dt
+        assert (v_out < 0).all()
+        assert torch.allclose(-v_out, (Jn[:, k] * u).sum(-1), atol=1e-5)
+
+
+def test_limits(robot):
+    assert robot.q_min.shape == robot.q_max.shape == robot.qd_max.shape == (7,)
+    assert (robot.q_min < robot.q_max).all()
+    # datasheet joint ranges of the limited Gen3 joints
+    assert robot.q_max[[1, 3, 5]].tolist() == pytest.approx([2.41, 2.66, 2.23])
+    assert (robot.qd_max > 1.0).all() and (robot.qd_max < 1.5).all()
+
+
+def test_unknown_robot():
+    with pytest.raises(KeyError, match="known robots"):
+        load_robot("nope")

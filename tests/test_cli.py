@@ -1,0 +1,70 @@
+"""The `tactic` entry point and its verbs, run in-process and as a real subprocess."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tactic.cli import main
+
+
+def test_help_lists_verbs(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for verb in ("fit", "render", "bench"):
+        assert verb in out
+
+
+def test_python_dash_m():
+    res = subprocess.run(
+        [sys.executable, "-m", "tactic", "--help"], capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode == 0 and "render" in res.stdout
+
+
+def test_unknown_verb():
+    with pytest.raises(SystemExit):
+        main(["nope"])
+
+
+def test_render_writes_a_panel(tmp_path):
+    import matplotlib.image as mpimg
+
+    out = tmp_path / "maze.png"
+    assert (
+        main(
+            [
+                "render",
+                "--task",
+                "maze",
+                "--seed",
+                "0",
+                "--out",
+                str(out),
+                "--size",
+                "48",
+                "--steps",
+                "5",
+            ]
+        )
+        == 0
+    )
+    img = mpimg.imread(out)
+    assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 4 * img.shape[0] // 2
+    assert img[..., :3].std() > 0.05  # not a blank canvas
+
+
+def test_bench_kinematics_prints_json(capsys):
+    assert main(["bench", "kinematics", "--batch", "4", "2", "--repeats", "2"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["benchmark"] == "kinematics"
+    assert res["results"]["taxel_jacobians_22"]["median_ms"] > 0
+
+
+def test_fit_is_wired_to_lightning_cli(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["fit", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "--trainer" in out and "--model" in out and "--data" in out
