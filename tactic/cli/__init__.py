@@ -17,6 +17,7 @@ import sys
 VERBS = {
     "fit": ("tactic.cli.fit", "train a model with LightningCLI (fit/validate/test/predict)"),
     "render": ("tactic.cli.render", "render one observation panel of a task"),
+    "eval": ("tactic.cli.eval", "closed-loop evaluation of named controllers (SR, TTC, FV, jerk)"),
     "bench": ("tactic.cli.bench", "timing benchmarks (JSON on stdout)"),
 }
 

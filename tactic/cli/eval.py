@@ -1,0 +1,117 @@
+"""``tactic eval``: closed-loop evaluation of named controllers with the paper's metrics.
+
+    tactic eval --task maze --controller tactic-k --episodes 20 --seed 0 --out runs/x
+    tactic eval --controller tactic-k tactic-k-nocasa --episodes 20 --out runs/ablate
+
+Writes to ``--out``: ``results.json`` (summary per controller), ``episodes.csv`` (one row
+per episode), ``episodes/<controller>/<seed>.json`` (resumable: finished episodes are not
+rerun), a force / goal-distance plot of the first episode per controller and, with
+``--video``, an mp4 of it with the taxel-force overlay. Prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tactic.planners.controller import CONTROLLERS
+
+    p = argparse.ArgumentParser(
+        prog="tactic eval",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--task", default="maze")
+    p.add_argument(
+        "--controller",
+        nargs="+",
+        default=["tactic-k"],
+        help=f"one or more of {sorted(CONTROLLERS)}",
+    )
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed..seed+n-1")
+    p.add_argument("--out", default="runs/eval")
+    p.add_argument("--max-steps", type=int, default=None, help="episode length (default: task's)")
+    p.add_argument("--video", action="store_true", help="record the first episode as mp4")
+    p.add_argument("--threads", type=int, default=None, help="torch threads")
+    args = p.parse_args(argv)
+
+    import torch
+    from rich.progress import Progress
+
+    from tactic.envs import make
+    from tactic.eval.metrics import summarize
+    from tactic.eval.report import markdown_table, plot_episode, write_csv, write_json, write_video
+    from tactic.eval.runner import episode_record, run_episode, save_trace
+    from tactic.planners.controller import make_controller
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    for name in args.controller:
+        if name not in CONTROLLERS:
+            p.error(f"unknown controller {name!r}; known: {sorted(CONTROLLERS)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = {"max_steps": args.max_steps} if args.max_steps else {}
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    summary, all_rows = {}, []
+    with Progress() as progress:
+        for name in args.controller:
+            spec = CONTROLLERS[name]
+            ep_dir = out / "episodes" / name
+            ep_dir.mkdir(parents=True, exist_ok=True)
+            env = make(args.task, seed=args.seed, images=spec.uses_images, **overrides)
+            ctrl = make_controller(name)
+            task = progress.add_task(f"{name}", total=len(seeds))
+            rows = []
+            for i, seed in enumerate(seeds):
+                done = ep_dir / f"{seed}.json"
+                if done.exists():
+                    rows.append(json.loads(done.read_text()))
+                    progress.advance(task)
+                    continue
+                tr = run_episode(env, ctrl, seed)
+                row = {"controller": name, **episode_record(tr, env.cfg.control_dt, env.cfg.f_safe)}
+                write_json(done, row)
+                save_trace(tr, ep_dir / f"{seed}.npz")
+                if i == 0:
+                    plot_episode(
+                        tr.arrays(),
+                        env.cfg.control_dt,
+                        env.cfg.f_safe,
+                        out / f"{name}_seed{seed}_forces.png",
+                        title=f"{name}, {args.task} seed {seed}",
+                    )
+                rows.append(row)
+                progress.advance(task)
+            env.close()
+            if args.video:
+                venv = make(args.task, seed=seeds[0], images=True, image_size=128, **overrides)
+                tr = run_episode(venv, ctrl, seeds[0], record_frames=True)
+                write_video(
+                    tr.frames,
+                    tr.arrays()["forces"],
+                    venv.cfg.f_safe,
+                    out / f"{name}_seed{seeds[0]}.mp4",
+                )
+                venv.close()
+            summary[name] = summarize(rows)
+            all_rows += rows
+    write_csv(out / "episodes.csv", all_rows)
+    write_json(
+        out / "results.json",
+        {
+            "task": args.task,
+            "seeds": seeds,
+            "controllers": summary,
+            "command": "tactic eval " + " ".join(argv if argv is not None else []),
+        },
+    )
+    print(markdown_table(summary))
+    return 0

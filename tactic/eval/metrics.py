@@ -1,0 +1,75 @@
+"""Episode metrics of the paper: success rate, time to completion, force violations, jerk.
+
+All functions take per-step arrays of one episode (numpy, time along axis 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def force_violations(forces: np.ndarray, f_safe: float) -> int:
+    """FV: number of time steps with any taxel above ``f_safe``; forces (T, N_s) in N."""
+    if len(forces) == 0:
+        return 0
+    return int((forces.max(axis=1) > f_safe).sum())
+
+
+def mean_jerk(actions: np.ndarray, dt: float) -> float:
+    """Mean norm of the jerk of the commanded joint velocities, rad/s^3.
+
+    The command ``u`` is a velocity, so jerk is its second time difference:
+    ``(u_{t+1} - 2 u_t + u_{t-1}) / dt^2``. actions (T, n); 0 for fewer than 3 steps.
+    """
+    if len(actions) < 3:
+        return 0.0
+    j = np.diff(actions, n=2, axis=0) / dt**2
+    return float(np.linalg.norm(j, axis=1).mean())
+
+
+def mean_action_magnitude(actions: np.ndarray) -> float:
+    """Mean Euclidean norm of the commanded joint velocity, rad/s."""
+    return float(np.linalg.norm(actions, axis=1).mean()) if len(actions) else 0.0
+
+
+def mean_std(x) -> tuple[float, float]:
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return float("nan"), float("nan")
+    return float(x.mean()), float(x.std(ddof=1) if x.size > 1 else 0.0)
+
+
+def bootstrap_ci(x, stat=np.mean, n_boot: int = 2000, alpha: float = 0.05, seed: int = 0):
+    """Percentile bootstrap (1 - alpha) interval of ``stat`` over episodes."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    boots = stat(x[rng.integers(0, x.size, (n_boot, x.size))], axis=1)
+    return float(np.quantile(boots, alpha / 2)), float(np.quantile(boots, 1 - alpha / 2))
+
+
+def summarize(episodes: list[dict]) -> dict:
+    """Aggregate per-episode records into the paper's table entries."""
+    succ = [e for e in episodes if e["success"]]
+    sr = 100.0 * len(succ) / max(len(episodes), 1)
+    ttc = mean_std([e["ttc_s"] for e in succ])
+    fv = mean_std([e["fv"] for e in episodes])
+    out = {
+        "episodes": len(episodes),
+        "sr": sr,
+        "sr_ci95": [100 * v for v in bootstrap_ci([float(e["success"]) for e in episodes])],
+        "ttc_mean": ttc[0],
+        "ttc_std": ttc[1],
+        "fv_mean": fv[0],
+        "fv_std": fv[1],
+        "fv_ci95": list(bootstrap_ci([e["fv"] for e in episodes])),
+        "jerk_mean": mean_std([e["jerk"] for e in episodes])[0],
+        "jerk_std": mean_std([e["jerk"] for e in episodes])[1],
+        "action_mag_mean": mean_std([e["action_mag"] for e in episodes])[0],
+        "max_force_mean": mean_std([e["max_force"] for e in episodes])[0],
+        "plan_ms_median": float(np.median([e["plan_ms_median"] for e in episodes]))
+        if episodes
+        else float("nan"),
+    }
+    return out

@@ -1,0 +1,97 @@
+"""Reports of evaluation runs: markdown tables, CSV/JSON files, plots and videos."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def markdown_table(rows: dict[str, dict]) -> str:
+    """One line per controller: SR, TTC, FV, jerk, action magnitude (paper's metrics)."""
+    head = (
+        "| controller | episodes | SR (%) [95% CI] | TTC (s) | FV (steps) | mean jerk (rad/s^3) "
+        "| mean action (rad/s) | plan (ms) |\n|---|---|---|---|---|---|---|---|"
+    )
+    lines = [head]
+    for name, s in rows.items():
+        lines.append(
+            f"| {name} | {s['episodes']} | {s['sr']:.1f} [{s['sr_ci95'][0]:.0f}, "
+            f"{s['sr_ci95'][1]:.0f}] | {s['ttc_mean']:.1f} ± {s['ttc_std']:.1f} | "
+            f"{s['fv_mean']:.1f} ± {s['fv_std']:.1f} | {s['jerk_mean']:.2f} ± {s['jerk_std']:.2f} "
+            f"| {s['action_mag_mean']:.2f} | {s['plan_ms_median']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def write_csv(path: Path, records: list[dict]) -> None:
+    if not records:
+        return
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(records[0]))
+        w.writeheader()
+        w.writerows(records)
+
+
+def write_json(path: Path, obj) -> None:
+    Path(path).write_text(json.dumps(obj, indent=1, default=float) + "\n")
+
+
+def plot_episode(arrays: dict, dt: float, f_safe: float, out: Path, title: str = "") -> Path:
+    """Taxel forces against F_safe and end-effector distance to goal over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = arrays["forces"]
+    t = np.arange(len(f)) * dt
+    fig, ax = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    ax[0].plot(t, f, lw=0.8)
+    ax[0].plot(t, arrays["unsensed"], "k:", lw=0.8, label="unsensed (uncovered links)")
+    ax[0].axhline(f_safe, color="r", ls="--", lw=1.2, label=f"F_safe = {f_safe:g} N")
+    ax[0].set_ylabel("taxel force (N)")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(t, arrays["goal_dist"], "b")
+    ax[1].set_ylabel("EE distance to goal (m)")
+    ax[1].set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def write_video(
+    frames: list[np.ndarray], forces: np.ndarray, f_safe: float, out: Path, fps: int = 40
+) -> Path:
+    """mp4 of RGB frames with a taxel-force bar overlay (red above F_safe)."""
+    import cv2
+
+    h, w = frames[0].shape[:2]
+    scale = max(1, 320 // h)
+    H, W = h * scale, w * scale
+    bar_h = 60
+    vw = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H + bar_h))
+    n = forces.shape[1]
+    top = max(f_safe * 1.5, 1.0)
+    for img, f in zip(frames, forces, strict=False):
+        big = cv2.resize(img, (W, H), interpolation=cv2.INTER_NEAREST)
+        canvas = np.full((H + bar_h, W, 3), 255, np.uint8)
+        canvas[:H] = big
+        bw = W / n
+        for k in range(n):
+            hk = int(min(f[k] / top, 1.0) * (bar_h - 4))
+            color = (220, 30, 30) if f[k] > f_safe else (40, 120, 220)
+            x0 = int(k * bw) + 1
+            cv2.rectangle(
+                canvas, (x0, H + bar_h - 2 - hk), (int((k + 1) * bw) - 1, H + bar_h - 2), color, -1
+            )
+        ys = H + bar_h - 2 - int(f_safe / top * (bar_h - 4))
+        cv2.line(canvas, (0, ys), (W, ys), (255, 0, 0), 1)
+        vw.write(cv2.cvtColor(canvas, cv2.COLOR_RGB2BGR))
+    vw.release()
+    return out

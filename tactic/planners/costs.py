@@ -1,0 +1,177 @@
+"""Rollout costs (paper Appendix E): pure functions returning per-step costs (N, H).
+
+Each term reads tensors from a rollout TensorDict (see :mod:`tactic.planners.rollout`);
+:class:`KinematicCost` composes the kinematic and active-force terms with the paper's
+weights. The planner sums per-step costs with the discount ``gamma``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+
+from tactic import keys
+from tactic.planners.rollout import R_CONTACT_JN, R_DQ, R_EE_POS, R_EE_ROT, R_Q, R_QD
+
+
+def joint_limit_cost(q: torch.Tensor, q_min: torch.Tensor, q_max: torch.Tensor) -> torch.Tensor:
+    """Soft joint limits ``sum_m [q - (q_max - Dq)]_+^2 + [(q_min + Dq) - q]_+^2``.
+
+    ``Dq = 0.05 (q_max - q_min) / 2`` per joint (the paper's margin).
+
+    Args:
+        q: (..., n) joints, rad. q_min, q_max: (n,).
+
+    Returns:
+        (...) cost in rad^2.
+    """
+    margin = 0.05 * (q_max - q_min) / 2
+    over = (q - (q_max - margin)).clamp(min=0)
+    under = ((q_min + margin) - q).clamp(min=0)
+    return (over.square() + under.square()).sum(-1)
+
+
+def ee_pose_cost(
+    pos: torch.Tensor,
+    rot: torch.Tensor,
+    goal_pos: torch.Tensor,
+    goal_rot: torch.Tensor,
+    sigma_p: float = 0.1,
+    sigma_r: float = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Position and orientation tracking terms (each (...)).
+
+    ``||p - p_g||^2 / sigma_p^2`` and ``||I - R_g^T R||_F^2 / sigma_R^2``.
+
+    Args:
+        pos: (..., 3) m. rot: (..., 3, 3). goal_pos: (3,). goal_rot: (3, 3).
+    """
+    c_pos = (pos - goal_pos).square().sum(-1) / sigma_p**2
+    eye = torch.eye(3, dtype=rot.dtype, device=rot.device)
+    c_rot = (eye - goal_rot.mT @ rot).square().sum((-1, -2)) / sigma_r**2
+    return c_pos, c_rot
+
+
+def action_cost(u: torch.Tensor) -> torch.Tensor:
+    """``||u||^2`` per step, (...)."""
+    return u.square().sum(-1)
+
+
+def spring_forces(
+    contact_jn: torch.Tensor, dq: torch.Tensor, f0: torch.Tensor, k_spr: float, delta_max: float
+) -> torch.Tensor:
+    """Predicted normal forces of active contacts under the linear spring model.
+
+    Compression starts from the measured force, ``delta_t = clip(f / k_spr, 0, delta_max)``,
+    and accumulates ``delta <- max(0, delta - dx_n)`` with ``dx_n = Jn_hat dq`` (positive
+    normal motion is separation); force ``k_spr * delta``.
+
+    Args:
+        contact_jn: (N, H, K, n) normal Jacobian rows along the rollout.
+        dq: (N, H, n) joint increments per step.
+        f0: (K,) measured forces at time t, N.
+        k_spr: spring stiffness, N/m. delta_max: largest initial compression, m.
+
+    Returns:
+        (N, H, K) forces in N.
+    """
+    dx = (contact_jn * dq[..., None, :]).sum(-1)  # (N, H, K)
+    delta = (f0 / k_spr).clamp(0, delta_max).expand(dx.shape[0], -1)  # (N, K)
+    out = []
+    for i in range(dx.shape[1]):  # H steps; the clamp makes this a scan
+        delta = (delta - dx[:, i]).clamp(min=0)
+        out.append(delta)
+    return k_spr * torch.stack(out, 1)
+
+
+def hinge_sq(f: torch.Tensor, f_safe: float) -> torch.Tensor:
+    """``[f - F_safe]_+^2`` averaged over the last dimension (0 when it is empty)."""
+    if f.shape[-1] == 0:
+        return f.new_zeros(f.shape[:-1])
+    return (f - f_safe).clamp(min=0).square().mean(-1)
+
+
+@dataclass
+class KinematicCostConfig:
+    """Weights of ``c_kin`` and ``c_active`` (Appendix E)."""
+
+    w_lim: float = 1000.0  # lambda_lim
+    w_coll: float = 1000.0  # lambda_coll (0 disables the learned self-collision term)
+    w_ee_rot: float = 15.0  # lambda_ee, orientation
+    w_ee_pos: float = 10.0  # lambda_ee, position
+    w_u: float = 1.0  # lambda_u
+    w_kin: float = 1.0  # w_kin
+    w_safety: float = 1.0  # w_safety
+    sigma_p: float = 0.1  # sigma_p, m
+    sigma_r: float = 1.0  # sigma_R
+    f_safe: float = 15.0  # F_safe, N
+    f_min: float = 2.0  # f_min, N: active contacts
+    k_spr: float = 300.0  # k_spr, N/m: spring of the force model (fit offline)
+    delta_max: float = 0.05  # delta_max, m
+    gamma: float = 0.98  # discount over the horizon
+
+
+class KinematicCost:
+    """``w_kin c_kin + w_safety c_active`` per rollout step, (N, H).
+
+    Args:
+        robot: provides joint limits.
+        cfg: weights.
+        self_collision: optional callable ``q (..., n) -> cost (...)`` (the learned
+            classifier of :mod:`tactic.planners.collision`).
+    """
+
+    def __init__(self, robot, cfg: KinematicCostConfig | None = None, self_collision=None):
+        self.robot = robot
+        self.cfg = cfg or KinematicCostConfig()
+        self.self_collision = self_collision
+
+    def terms(self, rollout: TensorDictBase, state: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Every weighted term, each (N, H)."""
+        c = self.cfg
+        q = rollout.get(R_Q)
+        out = {"lim": c.w_lim * joint_limit_cost(q, self.robot.q_min, self.robot.q_max)}
+        if self.self_collision is not None and c.w_coll:
+            out["coll"] = c.w_coll * self.self_collision(q)
+        if keys.GOAL_POS in state.keys(True):
+            gp = state.get(keys.GOAL_POS).to(q)
+            gr = _quat_to_matrix(state.get(keys.GOAL_QUAT).to(q))
+            c_pos, c_rot = ee_pose_cost(
+                rollout.get(R_EE_POS), rollout.get(R_EE_ROT), gp, gr, c.sigma_p, c.sigma_r
+            )
+            out["ee_pos"] = c.w_ee_pos * c_pos
+            out["ee_rot"] = c.w_ee_rot * c_rot
+        out["u"] = c.w_u * action_cost(rollout.get(R_QD))
+        for k in list(out):
+            out[k] = c.w_kin * out[k]
+        jn = rollout.get(R_CONTACT_JN)
+        if jn.shape[-2] > 0:
+            f = state.get(keys.TACTILE).to(q)
+            f0 = f[f > c.f_min]
+            forces = spring_forces(jn, rollout.get(R_DQ), f0, c.k_spr, c.delta_max)
+            out["active"] = c.w_safety * hinge_sq(forces, c.f_safe)
+        return out
+
+    def __call__(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
+        terms = self.terms(rollout, state)
+        return torch.stack(list(terms.values())).sum(0)
+
+
+def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
+    w, x, y, z = q.unbind(-1)
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+
+def discounted_sum(cost: torch.Tensor, gamma: float) -> torch.Tensor:
+    """``sum_i gamma^i cost[..., i]`` over the horizon: (N, H) -> (N,)."""
+    h = cost.shape[-1]
+    g = gamma ** torch.arange(h, dtype=cost.dtype, device=cost.device)
+    return cost @ g

@@ -1,0 +1,236 @@
+"""Contact-aware MPPI over joint velocities (paper Sec. "Contact-Aware Action Sampling").
+
+One planning step, all batched over the N particles and H horizon steps:
+
+1. smooth perturbations: STORM-style Halton + B-spline acceleration noise with the current
+   covariance, integrated to joint velocities (:mod:`tactic.planners.sampling`);
+2. contact-aware shaping and the safety QP from the measured taxel forces and the contact
+   normal Jacobian at the current configuration (:mod:`tactic.planners.shaping`);
+3. candidate actions ``u = clip(mu + delta, -qd_max, qd_max)``; special particles: row 0 is
+   the mean itself, row 1 the previous step's best sequence shifted by one step;
+4. one rollout-model call, per-step costs (N, H), discounted sum ``J`` (N,);
+5. weights ``softmax(-(J - min J) / beta)``; mean and covariance moved toward the weighted
+   sample moments with their own step sizes; covariance floor ``kappa``;
+6. return the first action of the updated mean; the mean is shifted by one step for the
+   next call (warm start).
+
+The state (mean, covariance, previous best) lives in :class:`MPPI`; the math is in pure
+functions (:func:`mppi_weights`, :func:`update_mean`, :func:`update_covariance`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+
+from tactic import keys
+from tactic.planners.costs import discounted_sum
+from tactic.planners.sampling import HaltonSplineNoise, NoiseConfig
+from tactic.planners.shaping import ShapingConfig, shape_perturbations
+
+
+@dataclass
+class MPPIConfig:
+    """MPPI hyper-parameters; the first block is the paper's table (Appendix A)."""
+
+    horizon: int = 8  # H
+    dt: float = 0.025  # Delta t, s
+    n_particles: int = 100  # N
+    temperature: float = 0.05  # beta, of softmax(-J / beta) after normalising J to [0, 1]
+    normalize_costs: bool = True  # divide J - min J by its range before the softmax
+    step_size_mean: float = 0.9  # alpha_mu (STORM: 0.98)
+    step_size_cov: float = 0.5  # alpha_Sigma (STORM: 0.7)
+    init_std: float = 4.0  # rad/s^2, initial acceleration-noise std per joint
+    kappa: float = 0.05  # (rad/s^2)^2, covariance floor added at each update
+    full_covariance: bool = True  # adapt the full n x n covariance (else its diagonal)
+    gamma: float = 0.98  # discount over the horizon
+    n_execute: int = 1  # m: actions executed before replanning
+    special_particles: bool = True  # keep the mean and the shifted previous best
+    seed: int = 0  # Halton scrambling
+    fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+
+
+def mppi_weights(costs: torch.Tensor, temperature: float, normalize: bool = True) -> torch.Tensor:
+    """Stable MPPI weights ``softmax(-(J - min J) / beta)`` over particles, (N,) -> (N,).
+
+    With ``normalize`` the shifted costs are divided by their range first, so ``beta`` is
+    relative to the spread of this batch (robust to cost scale).
+    """
+    shifted = costs - costs.min()
+    if normalize:
+        shifted = shifted / shifted.max().clamp(min=1e-9)
+    return torch.softmax(-shifted / temperature, dim=0)
+
+
+def update_mean(mu: torch.Tensor, u: torch.Tensor, w: torch.Tensor, step: float) -> torch.Tensor:
+    """``(1 - a) mu + a sum_j w_j u_j``; mu (H, n), u (N, H, n), w (N,)."""
+    return (1 - step) * mu + step * torch.einsum("n,nhd->hd", w, u)
+
+
+def update_covariance(
+    cov: torch.Tensor, eta: torch.Tensor, w: torch.Tensor, step: float, kappa: float, full: bool
+) -> torch.Tensor:
+    """Move the acceleration-noise covariance toward the weighted second moment.
+
+    Args:
+        cov: (n, n) current covariance, (rad/s^2)^2.
+        eta: (N, H, n) acceleration perturbations of the particles (around the mean).
+        w: (N,) MPPI weights.
+        full: keep off-diagonal terms; else only the diagonal.
+
+    Returns:
+        (n, n) ``(1 - a) cov + a sum_j w_j mean_i eta eta^T + kappa I``.
+    """
+    moment = torch.einsum("n,nhi,nhj->ij", w, eta, eta) / eta.shape[1]
+    if not full:
+        moment = torch.diag(torch.diagonal(moment))
+    eye = torch.eye(cov.shape[0], dtype=cov.dtype, device=cov.device)
+    return (1 - step) * cov + step * moment + kappa * eye
+
+
+def _validate(name: str, t: torch.Tensor) -> None:
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError(f"planner input {name} contains NaN or inf: {t}")
+
+
+class MPPI:
+    """Receding-horizon contact-aware MPPI with warm start.
+
+    Args:
+        robot: kinematics (joint-velocity limits, contact normal Jacobians).
+        model: a rollout model, ``model.rollout(state, actions) -> TensorDict (N, H)``.
+        cost: ``cost(rollout, state) -> (N, H)`` per-step costs.
+        cfg: hyper-parameters.
+        terminal: optional ``terminal(rollout, state) -> (N,)`` cost added to ``J`` (e.g.
+            the IQL value term).
+
+    Examples:
+        >>> from tactic.robots import load_robot
+        >>> from tactic.planners import KinematicRollout, KinematicCost, MPPI
+        >>> robot = load_robot("kinova3").float()
+        >>> mppi = MPPI(robot, KinematicRollout(robot), KinematicCost(robot))
+    """
+
+    def __init__(
+        self,
+        robot,
+        model,
+        cost: Callable[[TensorDictBase, TensorDictBase], torch.Tensor],
+        cfg: MPPIConfig | None = None,
+        terminal: Callable[[TensorDictBase, TensorDictBase], torch.Tensor] | None = None,
+    ) -> None:
+        self.cfg = cfg = cfg or MPPIConfig()
+        self.robot, self.model, self.cost, self.terminal = robot, model, cost, terminal
+        self.noise = HaltonSplineNoise(
+            NoiseConfig(
+                n_particles=cfg.n_particles,
+                horizon=cfg.horizon,
+                n_dof=robot.n_dof,
+                dt=cfg.dt,
+                seed=cfg.seed,
+                fixed_samples=cfg.fixed_samples,
+            )
+        )
+        self.qd_max = robot.qd_max
+        self.stats: dict[str, float] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero mean, initial covariance, no previous best (call at episode start)."""
+        c, like = self.cfg, self.robot.q_min
+        self.mu = like.new_zeros(c.horizon, self.robot.n_dof)  # (H, n) rad/s
+        self.cov = torch.eye(self.robot.n_dof, dtype=like.dtype, device=like.device) * c.init_std**2
+        self.best: torch.Tensor | None = None  # (H, n)
+        self.noise.reset()
+
+    def shift(self, steps: int = 1) -> None:
+        """Warm start: drop the first ``steps`` actions, repeat the last one."""
+        self.mu = torch.cat([self.mu[steps:], self.mu[-1:].expand(steps, -1)])
+        if self.best is not None:
+            self.best = torch.cat([self.best[steps:], self.best[-1:].expand(steps, -1)])
+
+    def sample(self, state: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        """Candidate action sequences (N, H, n) for ``state`` and shaping info."""
+        c = self.cfg
+        q = state.get(keys.Q).to(self.mu)
+        forces = state.get(keys.TACTILE).to(self.mu)
+        _validate("q", q)
+        _validate("forces", forces)
+        L = torch.linalg.cholesky(self.cov)
+        delta = self.noise.sample(L)  # (N, H, n) rad/s
+        info = {}
+        sh = c.shaping
+        if sh.use_shaping or sh.use_qp:
+            if bool((forces > sh.f_min).any()):
+                jn = self.robot.normal_jacobians(q)  # (22, n) at the current configuration
+                out = shape_perturbations(delta, self.mu, jn, forces, sh)
+                delta = out.delta
+                info = {
+                    "n_active": int(out.active.sum()),
+                    "n_violating": int(out.violating.sum()),
+                    "qp_modified": int(out.modified.sum()),
+                }
+            elif sh.use_shaping:
+                # no contact: G_force = 0, G_null = I, so S = sigma_null_eff I
+                delta = delta * (sh.sigma_null**2 + sh.sigma_min**2) ** 0.5
+        u = self.mu + delta
+        if c.special_particles:
+            u[0] = self.mu
+            if self.best is not None and c.n_particles > 1:
+                u[1] = self.best
+        u = torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
+        return u, info
+
+    @torch.no_grad()
+    def plan(self, state: TensorDictBase) -> torch.Tensor:
+        """One MPPI iteration from ``state``; returns the (H, n) updated mean sequence.
+
+        Call :meth:`step` for the receding-horizon use (plan, take the first action, shift).
+        """
+        c = self.cfg
+        t0 = time.perf_counter()
+        u, info = self.sample(state)
+        t1 = time.perf_counter()
+        rollout = self.model.rollout(state, u)
+        t2 = time.perf_counter()
+        per_step = self.cost(rollout, state)  # (N, H)
+        J = discounted_sum(per_step, c.gamma)
+        if self.terminal is not None:
+            J = J + self.terminal(rollout, state)
+        if not bool(torch.isfinite(J).all()):
+            bad = (~torch.isfinite(J)).sum().item()
+            raise FloatingPointError(f"{bad} rollouts have non-finite cost; check the model")
+        t3 = time.perf_counter()
+        w = mppi_weights(J, c.temperature, c.normalize_costs)
+        mu_old = self.mu
+        self.mu = update_mean(mu_old, u, w, c.step_size_mean)
+        # acceleration perturbations of the particles around the old mean
+        d = u - mu_old
+        eta = torch.diff(d, dim=1, prepend=torch.zeros_like(d[:, :1])) / c.dt
+        self.cov = update_covariance(self.cov, eta, w, c.step_size_cov, c.kappa, c.full_covariance)
+        self.best = u[torch.argmin(J)].clone()
+        t4 = time.perf_counter()
+        self.stats = {
+            "sample_ms": (t1 - t0) * 1e3,
+            "rollout_ms": (t2 - t1) * 1e3,
+            "cost_ms": (t3 - t2) * 1e3,
+            "update_ms": (t4 - t3) * 1e3,
+            "cost_min": float(J.min()),
+            "cost_mean": float(J.mean()),
+            "ess": float(1.0 / (w.square().sum())),
+            **info,
+        }
+        return self.mu
+
+    def step(self, state: TensorDictBase) -> torch.Tensor:
+        """Plan, return the first ``n_execute`` actions (m, n), warm-start for next call."""
+        mu = self.plan(state)
+        m = self.cfg.n_execute
+        actions = torch.maximum(torch.minimum(mu[:m], self.qd_max), -self.qd_max).clone()
+        self.shift(m)
+        return actions

@@ -1,0 +1,211 @@
+"""MPPI update rules, the kinematic rollout model, costs and the receding-horizon loop."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from tactic import keys
+from tactic.planners.controller import CONTROLLERS, PlannerModule, make_controller
+from tactic.planners.costs import (
+    KinematicCost,
+    discounted_sum,
+    ee_pose_cost,
+    joint_limit_cost,
+    spring_forces,
+)
+from tactic.planners.mppi import MPPI, MPPIConfig, mppi_weights, update_covariance, update_mean
+from tactic.planners.rollout import R_CONTACT_JN, R_EE_POS, R_Q, KinematicRollout
+
+
+@pytest.fixture(scope="module")
+def robot32():
+    from tactic.robots import load_robot
+
+    return load_robot("kinova3").float()
+
+
+def _state(q, forces=None, goal_pos=None, goal_quat=(1.0, 0, 0, 0)):
+    td = TensorDict(
+        {
+            keys.OBS: {
+                "q": torch.as_tensor(q, dtype=torch.float32),
+                "qd": torch.zeros(7),
+                "tactile": torch.zeros(22) if forces is None else torch.as_tensor(forces).float(),
+            }
+        },
+        batch_size=[],
+    )
+    if goal_pos is not None:
+        td.set(keys.GOAL_POS, torch.as_tensor(goal_pos, dtype=torch.float32))
+        td.set(keys.GOAL_QUAT, torch.as_tensor(goal_quat, dtype=torch.float32))
+    return td
+
+
+def test_weights_are_stable_and_normalised():
+    J = torch.tensor([1e6, 1e6 + 1, 1e6 + 50], dtype=torch.float64)
+    w = mppi_weights(J, temperature=0.1)
+    assert torch.isfinite(w).all() and w.sum().item() == pytest.approx(1.0)
+    assert w[0] > w[1] > w[2]
+    # without normalisation: exp(-(J - min)/beta) exactly
+    w2 = mppi_weights(J, temperature=10.0, normalize=False)
+    ref = torch.exp(-(J - J.min()) / 10.0)
+    assert torch.allclose(w2, ref / ref.sum())
+
+
+def test_mean_and_covariance_updates():
+    mu = torch.zeros(4, 2)
+    u = torch.stack([torch.ones(4, 2), -torch.ones(4, 2)])
+    w = torch.tensor([0.75, 0.25])
+    assert torch.allclose(update_mean(mu, u, w, 1.0), torch.full((4, 2), 0.5))
+    assert torch.allclose(update_mean(mu, u, w, 0.5), torch.full((4, 2), 0.25))
+    eta = torch.randn(5, 3, 2, dtype=torch.float64)
+    w = torch.softmax(torch.randn(5, dtype=torch.float64), 0)
+    cov = torch.eye(2, dtype=torch.float64)
+    new = update_covariance(cov, eta, w, 0.5, 0.01, full=True)
+    ref = sum(w[j] * eta[j, i, :, None] @ eta[j, i, None, :] for j in range(5) for i in range(3))
+    assert torch.allclose(new, 0.5 * cov + 0.5 * ref / 3 + 0.01 * torch.eye(2).double())
+    diag = update_covariance(cov, eta, w, 0.5, 0.01, full=False)
+    assert torch.allclose(diag, torch.diag(torch.diagonal(new)))
+
+
+def test_cost_terms_against_hand_values():
+    q_min, q_max = torch.tensor([-1.0, -2.0]), torch.tensor([1.0, 2.0])
+    # margins 0.05 and 0.1: q = (0.97, -1.95) overshoots (0.02, 0.05)
+    c = joint_limit_cost(torch.tensor([0.97, -1.95]), q_min, q_max)
+    assert c.item() == pytest.approx(0.02**2 + 0.05**2, rel=1e-5)
+    rot = torch.tensor(
+        [[math.cos(0.3), -math.sin(0.3), 0], [math.sin(0.3), math.cos(0.3), 0], [0, 0, 1.0]]
+    )
+    cp, cr = ee_pose_cost(torch.tensor([0.1, 0, 0]), rot, torch.zeros(3), torch.eye(3), 0.1, 1.0)
+    assert cp.item() == pytest.approx(1.0)
+    # ||I - R||_F^2 = 4 (1 - cos theta) for a rotation by theta
+    assert cr.item() == pytest.approx(4 * (1 - math.cos(0.3)), rel=1e-5)
+    assert discounted_sum(torch.ones(1, 3), 0.5).item() == pytest.approx(1.75)
+
+
+def test_spring_forces_compression_and_release():
+    # one particle, one contact, joint motion 1D: Jn = [1] so dx_n = dq
+    jn = torch.ones(1, 4, 1, 1)
+    dq = torch.tensor([[[-0.01], [-0.01], [0.03], [-0.01]]])  # into, into, away, into
+    f = spring_forces(jn, dq, torch.tensor([2.0]), k_spr=100.0, delta_max=0.05)
+    # delta: 0.02 -> 0.03 -> 0.04 -> max(0, 0.01) -> 0.02
+    assert torch.allclose(f[0, :, 0], torch.tensor([3.0, 4.0, 1.0, 2.0]))
+
+
+def test_kinematic_rollout(robot32):
+    q0 = torch.tensor([0.1, 0.5, 3.0, -1.0, 0.2, -0.8, 1.5])
+    forces = torch.zeros(22)
+    forces[[3, 8]] = 5.0
+    model = KinematicRollout(robot32, dt=0.025)
+    u = torch.randn(6, 5, 7) * 0.3
+    r = model.rollout(_state(q0, forces), u)
+    assert r.batch_size == (6, 5)
+    q = r.get(R_Q)
+    assert torch.allclose(q[:, 0], q0 + 0.025 * u[:, 0], atol=1e-6)
+    assert torch.allclose(q[:, -1], q0 + 0.025 * u.sum(1), atol=1e-5)
+    p, _ = robot32.ee_pose(q)
+    assert torch.allclose(r.get(R_EE_POS), p, atol=1e-5)
+    # normal Jacobians: frozen normals at t, Jacobians at the predicted configurations
+    _, n_out = robot32.taxel_poses(q0, [3, 8])
+    ref = robot32.normal_jacobians(q, [3, 8], normals=-n_out)
+    assert torch.allclose(r.get(R_CONTACT_JN), ref, atol=1e-5)
+    no_contact = model.rollout(_state(q0), u)
+    assert no_contact.get(R_CONTACT_JN).shape == (6, 5, 0, 7)
+
+
+def _reach_problem(robot32, use_shaping=True):
+    q0 = torch.tensor([0.0, 0.3, 3.1, -1.6, 0.0, -0.9, 1.6])
+    q_goal = q0 + torch.tensor([0.3, 0.3, 0.0, 0.4, 0.2, -0.2, 0.1])
+    p, R = robot32.ee_pose(q_goal)
+    import mujoco
+
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, R.double().numpy().reshape(-1))
+    cfg = MPPIConfig()
+    cfg.shaping.use_shaping = use_shaping
+    mppi = MPPI(robot32, KinematicRollout(robot32), KinematicCost(robot32), cfg)
+    return mppi, _state(q0, goal_pos=p, goal_quat=quat), p
+
+
+def test_mppi_reduces_cost_and_mean_shifts(robot32):
+    mppi, state, goal = _reach_problem(robot32)
+    first = None
+    for i in range(15):
+        mppi.plan(state)
+        first = mppi.stats["cost_min"] if first is None else first
+        if i == 5:
+            mu_before = mppi.mu.clone()
+            mppi.shift(1)
+            assert torch.equal(mppi.mu[:-1], mu_before[1:])
+            assert torch.equal(mppi.mu[-1], mu_before[-1])
+    assert mppi.stats["cost_min"] < 0.7 * first
+
+
+def test_closed_loop_reaches_in_free_space(robot32):
+    """Receding horizon on the kinematic model itself: the EE converges to the goal."""
+    mppi, state, goal = _reach_problem(robot32)
+    q = state.get(keys.Q).clone()
+    for _ in range(120):
+        state.set(keys.Q, q)
+        u = mppi.step(state)[0]
+        assert (u.abs() <= robot32.qd_max + 1e-6).all()
+        q = q + 0.025 * u
+    p, _ = robot32.ee_pose(q)
+    assert (p - goal).norm() < 0.03
+
+
+def test_rejects_nan_inputs(robot32):
+    mppi, state, _ = _reach_problem(robot32)
+    bad = state.clone()
+    bad.set(keys.TACTILE, torch.full((22,), float("nan")))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        mppi.step(bad)
+    bad = state.clone()
+    q = bad.get(keys.Q).clone()
+    q[2] = float("inf")
+    bad.set(keys.Q, q)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        mppi.step(bad)
+
+
+def test_actions_stay_inside_velocity_limits(robot32):
+    cfg = MPPIConfig(init_std=200.0)  # absurd noise: everything must still be clipped
+    mppi, state, _ = _reach_problem(robot32)
+    mppi.cfg = cfg
+    mppi.reset()
+    forces = torch.zeros(22)
+    forces[[2, 9]] = 30.0  # contacts above F_safe: shaping and QP active
+    state.set(keys.TACTILE, forces)
+    for _ in range(5):
+        u, _ = mppi.sample(state)
+        assert (u.abs() <= robot32.qd_max + 1e-6).all()
+        a = mppi.step(state)
+        assert (a.abs() <= robot32.qd_max + 1e-6).all()
+    assert mppi.stats["n_violating"] == 2
+
+
+def test_registry_and_module():
+    assert {"tactic-k", "tactic-k-nocasa", "tactic-k-noqp"} <= set(CONTROLLERS)
+    with pytest.raises(KeyError, match="known controllers"):
+        make_controller("tactic-x")
+    ctrl = make_controller("tactic-k-nocasa")
+    assert isinstance(ctrl, PlannerModule)
+    assert not ctrl.mppi.cfg.shaping.use_shaping and not ctrl.mppi.cfg.shaping.use_qp
+    assert make_controller("tactic-k").mppi.cfg.shaping.use_qp
+
+
+def test_planner_module_in_a_torchrl_rollout():
+    from tactic.envs import make
+
+    env = make("maze", seed=1, images=False, max_steps=6)
+    ctrl = make_controller("tactic-k", mppi=MPPIConfig(n_particles=32))
+    ctrl.reset()
+    td = env.rollout(6, policy=ctrl, break_when_any_done=False)
+    assert td.batch_size == (6,)
+    a = td.get(keys.ACTION)
+    assert torch.isfinite(a).all() and (a.abs() <= env.robot.qd_max.float() + 1e-6).all()
+    assert td.get(keys.nxt(keys.TRUNCATED))[-1].item()
+    env.close()
