@@ -25,12 +25,27 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--device", default="cpu")
     k.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     k.add_argument("--repeats", type=int, default=50)
+    pl = sub.add_parser("planner", help="TACTIC-K planning step, and peers side by side")
+    pl.add_argument("--sizes", type=int, nargs="+", default=[100, 8, 1000, 30],
+                    help="pairs N H (default: 100 8 1000 30)")
+    pl.add_argument("--repeats", type=int, default=30)
+    pl.add_argument("--steps", type=int, default=60, help="closed-loop steps of the comparison")
+    pl.add_argument("--no-peers", action="store_true", help="skip torchrl / pytorch_mppi")
     e = sub.add_parser("env", help="Maze environment step")
     e.add_argument("--steps", type=int, default=100)
     e.add_argument("--image-size", type=int, default=64)
     args = p.parse_args(argv)
     if args.what == "kinematics":
         res = b.bench_kinematics(tuple(args.batch), args.device, args.dtype, args.repeats)
+    elif args.what == "planner":
+        from tactic.planners.bench import bench_latency, bench_peers
+
+        if len(args.sizes) % 2:
+            p.error("--sizes takes pairs N H")
+        sizes = tuple(zip(args.sizes[::2], args.sizes[1::2], strict=True))
+        res = {"tactic_k_step": bench_latency(sizes, args.repeats)}
+        if not args.no_peers:
+            res["peers"] = bench_peers(sizes, max(5, args.repeats // 2), args.steps)
     else:
         res = b.bench_env(args.steps, args.image_size)
     print(json.dumps({"benchmark": args.what, "machine": b.machine(), "results": res}, indent=2))

@@ -108,7 +108,9 @@ class KinematicCostConfig:
     sigma_r: float = 1.0  # sigma_R
     f_safe: float = 15.0  # F_safe, N
     f_min: float = 2.0  # f_min, N: active contacts
-    k_spr: float = 300.0  # k_spr, N/m: spring of the force model (fit offline)
+    # k_spr, N/m: spring of the force model, fit offline from simulated Maze pushes by
+    # `python scripts/fit_spring.py --pushes 48 --seed 0` (checkpoints/k_spr_maze.json)
+    k_spr: float = 226.5
     delta_max: float = 0.05  # delta_max, m
     gamma: float = 0.98  # discount over the horizon
 

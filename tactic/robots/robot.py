@@ -192,24 +192,38 @@ class Robot(torch.nn.Module):
             q: (..., n) joint positions, rad.
         """
         self._check(q)
+        if not self._z_axes:
+            return self._link_frames_general(q)
         c, s = torch.cos(q), torch.sin(q)
         rots, origins = [], []
         R = p = None
         for j in range(self.n_dof):
             Fr, Fp = self._fixed[j, :3, :3], self._fixed[j, :3, 3]
-            if self._z_axes:
-                # Fr @ Rz(q): mix the first two columns, keep the third
-                c0, c1, c2 = Fr[:, 0], Fr[:, 1], Fr[:, 2]
-                cj, sj = c[..., j, None], s[..., j, None]
-                local = torch.stack(
-                    [c0 * cj + c1 * sj, c1 * cj - c0 * sj, c2.expand_as(cj * c2)], -1
-                )
+            # A = R_parent @ Fr is one GEMM with a constant matrix; Rz(q) then only mixes
+            # A's first two columns (elementwise), avoiding batched 3x3 matmuls
+            if R is None:
+                A = Fr.expand(*q.shape[:-1], 3, 3)
+                p = Fp.expand(*q.shape[:-1], 3)
             else:
-                local = Fr @ _axis_angle(self._axes[j], q[..., j])
+                A = R @ Fr
+                p = p + R @ Fp
+            cj, sj = c[..., j, None], s[..., j, None]
+            a0, a1 = A[..., :, 0], A[..., :, 1]
+            R = torch.stack([a0 * cj + a1 * sj, a1 * cj - a0 * sj, A[..., :, 2]], -1)
+            rots.append(R)
+            origins.append(p)
+        return torch.stack(rots, -3), torch.stack(origins, -2)
+
+    def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        rots, origins = [], []
+        R = p = None
+        for j in range(self.n_dof):
+            Fr, Fp = self._fixed[j, :3, :3], self._fixed[j, :3, 3]
+            local = Fr @ _axis_angle(self._axes[j], q[..., j])
             if R is None:
                 R, p = local, Fp.expand(*q.shape[:-1], 3)
             else:
-                p = p + (R @ Fp[:, None])[..., 0]
+                p = p + R @ Fp
                 R = R @ local
             rots.append(R)
             origins.append(p)

@@ -1,0 +1,250 @@
+"""Planner benchmarks behind ``tactic bench planner``.
+
+Two parts:
+
+1. **Latency of our planning step** at the paper's size (N=100, H=8) and a STORM-like size
+   (N=1000, H=30), with and without active contacts (which enable shaping and the QP),
+   split into sampling+shaping+QP, rollout, cost and update (medians over repeats).
+2. **Side by side with what users would pick instead** on one plain 7-DoF reaching
+   problem with the same cost (end-effector pose + action terms of Appendix E, evaluated by
+   our tensorised FK for everyone): torchrl's ``MPPIPlanner`` over a ``ModelBasedEnvBase``
+   wrapping the same kinematic model, and ``pytorch_mppi`` (optional: ``pip install
+   pytorch_mppi``). Reported: latency per planning step, and the task cost each reaches in
+   closed loop when every control step gets the same wall-clock budget (each planner
+   iterates as often as the budget allows, at least once).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from tactic import keys
+from tactic.benchmarks import median_ms
+from tactic.planners.costs import (
+    KinematicCost,
+    KinematicCostConfig,
+    _quat_to_matrix,
+    action_cost,
+    ee_pose_cost,
+    joint_limit_cost,
+)
+from tactic.planners.mppi import MPPI, MPPIConfig
+from tactic.planners.rollout import KinematicRollout
+from tactic.robots import load_robot
+
+Q0 = (0.0, 0.3, 3.1, -1.6, 0.0, -0.9, 1.6)
+DQ_GOAL = (0.4, 0.35, 0.0, 0.5, 0.3, -0.3, 0.2)
+
+
+def _quat(R: torch.Tensor) -> torch.Tensor:
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, R.double().numpy().reshape(-1))
+    return torch.tensor(q, dtype=torch.float32)
+
+
+def reaching_problem(robot, forces: torch.Tensor | None = None) -> TensorDict:
+    """State TensorDict of the benchmark: start q, a reachable goal pose, optional forces."""
+    q0 = torch.tensor(Q0, dtype=torch.float32)
+    p, R = robot.ee_pose((q0 + torch.tensor(DQ_GOAL)).to(robot.q_min))
+    return TensorDict(
+        {
+            keys.OBS: {"q": q0, "qd": torch.zeros(7),
+                       "tactile": torch.zeros(22) if forces is None else forces},
+            keys.GOAL: {"ee_pos": p.float(), "ee_quat": _quat(R)},
+        },
+        batch_size=[],
+    )
+
+
+def bench_latency(sizes=((100, 8), (1000, 30)), repeats: int = 30) -> list[dict]:
+    """Split latency of one TACTIC-K planning step (medians, ms)."""
+    robot = load_robot("kinova3").float()
+    rows = []
+    for n, h in sizes:
+        for contacts in (0, 2):
+            forces = torch.zeros(22)
+            if contacts:
+                forces[[3, 8]] = 20.0  # above F_safe: shaping and the safety QP both run
+            state = reaching_problem(robot, forces)
+            cfg = MPPIConfig(n_particles=n, horizon=h)
+            mppi = MPPI(robot, KinematicRollout(robot, cfg.dt), KinematicCost(robot), cfg)
+            for _ in range(5):
+                mppi.plan(state)
+            parts = {k: [] for k in ("sample_ms", "rollout_ms", "cost_ms", "update_ms")}
+            total = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                mppi.plan(state)
+                total.append((time.perf_counter() - t) * 1e3)
+                for k in parts:
+                    parts[k].append(mppi.stats[k])
+            rows.append({
+                "n_particles": n, "horizon": h, "active_contacts": contacts,
+                "total_median_ms": float(np.median(total)),
+                "total_p90_ms": float(np.percentile(total, 90)),
+                **{k.replace("_ms", "_median_ms"): float(np.median(v)) for k, v in parts.items()},
+            })
+    return rows
+
+
+# ----------------------------------------------------------------------------- peers
+class _Reach:
+    """The shared reaching cost on batched joint states, (K, 7) -> (K,) per step.
+
+    The same terms and weights as :class:`KinematicCost` without contacts (joint limits,
+    end-effector pose, action), computed with pure functions (no TensorDict per call).
+    """
+
+    def __init__(self, robot, state):
+        self.cfg = KinematicCostConfig(w_coll=0.0)
+        self.robot = robot
+        self.goal_pos = state.get(keys.GOAL_POS)
+        self.goal_rot = _quat_to_matrix(state.get(keys.GOAL_QUAT))
+
+    def step_cost(self, q: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        c = self.cfg
+        p, R = self.robot.ee_pose(q)
+        c_pos, c_rot = ee_pose_cost(p, R, self.goal_pos, self.goal_rot, c.sigma_p, c.sigma_r)
+        lim = joint_limit_cost(q, self.robot.q_min, self.robot.q_max)
+        return c.w_lim * lim + c.w_ee_pos * c_pos + c.w_ee_rot * c_rot + c.w_u * action_cost(u)
+
+
+def _ours(robot, state, n, h):
+    cfg = MPPIConfig(n_particles=n, horizon=h)
+    cfg.shaping.use_shaping = cfg.shaping.use_qp = False  # plain reaching: no contacts
+    mppi = MPPI(robot, KinematicRollout(robot, cfg.dt), KinematicCost(
+        robot, KinematicCostConfig(w_coll=0.0)), cfg)
+
+    def plan(st):
+        mppi.plan(st)
+        return mppi.mu[0].clone()
+
+    def commit(a):
+        mppi.shift(1)
+        return a
+
+    return plan, commit, True
+
+
+def _pytorch_mppi(robot, state, n, h):
+    from pytorch_mppi import MPPI as PMPPI
+
+    reach = _Reach(robot, state)
+    sigma = torch.eye(7) * 0.3**2
+    ctrl = PMPPI(
+        lambda x, u: x + 0.025 * u, reach.step_cost, 7, sigma, num_samples=n, horizon=h,
+        lambda_=1.0, u_min=-robot.qd_max, u_max=robot.qd_max,
+    )
+
+    def plan(st):
+        return ctrl.command(st.get(keys.Q), shift_nominal_trajectory=False)
+
+    def commit(a):
+        ctrl.shift_nominal_trajectory()
+        return a
+
+    return plan, commit, True
+
+
+def _torchrl_mppi(robot, state, n, h):
+    from torchrl.data import Composite, Unbounded
+    from torchrl.envs.model_based import ModelBasedEnvBase
+    from torchrl.modules.planners import MPPIPlanner
+    from torchrl.objectives.value import TDLambdaEstimator
+
+    reach = _Reach(robot, state)
+
+    class KinematicWorld(torch.nn.Module):
+        def forward(self, q, u):
+            q1 = q + 0.025 * u
+            return q1, -reach.step_cost(q1.reshape(-1, 7), u.reshape(-1, 7)).reshape(
+                *q.shape[:-1], 1)
+
+    world = TensorDictModule(KinematicWorld(), in_keys=["q", "action"],
+                             out_keys=["q", "reward"])
+
+    class Env(ModelBasedEnvBase):
+        def __init__(self):
+            super().__init__(world_model=world, batch_size=torch.Size([]))
+            self.observation_spec = Composite(q=Unbounded(shape=(7,)))
+            self.action_spec = Unbounded(shape=(7,))
+            self.reward_spec = Unbounded(shape=(1,))
+
+        def _reset(self, td=None):
+            return TensorDict({"q": torch.tensor(Q0)}, batch_size=[])
+
+    env = Env()
+
+    class Zero(torch.nn.Module):
+        def forward(self, q):
+            return q.new_zeros(*q.shape[:-1], 1)
+
+    value = TensorDictModule(Zero(), in_keys=["q"], out_keys=["state_value"])
+    adv = TDLambdaEstimator(gamma=0.98, lmbda=0.95, value_network=value)
+    # temperature 1 overflows exp(temperature * advantage) at these cost scales (torchrl does
+    # not subtract the maximum); 0.02 keeps it finite
+    planner = MPPIPlanner(env, adv, temperature=0.02, planning_horizon=h, optim_steps=1,
+                          num_candidates=n, top_k=n)
+
+    def plan(st):
+        td = TensorDict({"q": st.get(keys.Q)}, batch_size=[])
+        return planner(td).get("action").clamp(-robot.qd_max, robot.qd_max)
+
+    # torchrl resets its sampling distribution at every call: more calls do not refine
+    return plan, (lambda a: a), False
+
+
+PEERS = {"tactic": _ours, "pytorch_mppi": _pytorch_mppi, "torchrl_mppi": _torchrl_mppi}
+
+
+def bench_peers(sizes=((100, 8), (1000, 30)), repeats: int = 20, steps: int = 60,
+                budget_ms: float | None = None) -> list[dict]:
+    """Latency per planning step and closed-loop reaching cost for an equal time budget.
+
+    ``budget_ms`` per control step defaults to 1.5x our own median step time at that size.
+    """
+    robot = load_robot("kinova3").float()
+    rows = []
+    for n, h in sizes:
+        latency = {}
+        for name, make in PEERS.items():
+            if name == "pytorch_mppi" and importlib.util.find_spec("pytorch_mppi") is None:
+                continue
+            plan, _, _ = make(robot, reaching_problem(robot), n, h)
+            st = reaching_problem(robot)
+            latency[name] = median_ms(lambda p=plan, s=st: p(s), repeats, warmup=3)
+        budget = budget_ms or 1.5 * latency["tactic"]["median_ms"]
+        for name in latency:
+            plan, commit, refinable = PEERS[name](robot, reaching_problem(robot), n, h)
+            st = reaching_problem(robot)
+            q = st.get(keys.Q).clone()
+            reach = _Reach(robot, st)
+            running, iters = 0.0, []
+            for _ in range(steps):
+                st.set(keys.Q, q)
+                t_end = time.perf_counter() + budget / 1e3
+                a, k = plan(st), 1
+                while refinable and time.perf_counter() < t_end:
+                    a, k = plan(st), k + 1
+                iters.append(k)
+                u = commit(a).reshape(7).clamp(-robot.qd_max, robot.qd_max)
+                q = q + 0.025 * u
+                running += float(reach.step_cost(q[None], u[None])[0])
+            p, _ = robot.ee_pose(q)
+            rows.append({
+                "planner": name, "n_particles": n, "horizon": h,
+                "step_median_ms": latency[name]["median_ms"],
+                "step_p90_ms": latency[name]["p90_ms"],
+                "budget_ms": budget, "iterations_per_step_mean": float(np.mean(iters)),
+                "closed_loop_cost": running,
+                "final_ee_error_m": float((p - st.get(keys.GOAL_POS)).norm()),
+            })
+    return rows
