@@ -68,3 +68,37 @@ def test_fit_is_wired_to_lightning_cli(capsys):
     assert e.value.code == 0
     out = capsys.readouterr().out
     assert "--trainer" in out and "--model" in out and "--data" in out
+
+
+def test_eval_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = [
+        "eval",
+        "--task",
+        "maze",
+        "--controller",
+        "tactic-k",
+        "--episodes",
+        "1",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--max-steps",
+        "30",
+        "--video",
+    ]
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    assert "| tactic-k | 1 |" in table
+    res = json.loads((out / "results.json").read_text())
+    s = res["controllers"]["tactic-k"]
+    assert s["episodes"] == 1 and 0 <= s["sr"] <= 100
+    rows = (out / "episodes.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[0].startswith("controller,seed,success")
+    assert (out / "tactic-k_seed2_forces.png").stat().st_size > 1000
+    assert (out / "tactic-k_seed2.mp4").stat().st_size > 1000
+    # resumable: a second run reuses the finished episode
+    (out / "episodes" / "tactic-k" / "2.npz").unlink()
+    assert main(args[:-1]) == 0
+    assert not (out / "episodes" / "tactic-k" / "2.npz").exists()

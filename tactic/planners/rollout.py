@@ -76,16 +76,7 @@ class KinematicRollout:
         q0 = state.get(keys.Q).to(u)
         dq = self.dt * u  # (N, H, n)
         q = q0 + torch.cumsum(dq, dim=-2)  # (N, H, n): q_{t+1} .. q_{t+H}
-        R, o = robot.link_frames(q)
-        ee_pos, ee_rot = robot._ee_from_frames(R, o)
-        out = {R_Q: q, R_QD: u, R_DQ: dq, R_EE_POS: ee_pos, R_EE_ROT: ee_rot}
         idx, normals = self.contacts(state)
-        if len(idx):
-            p, _, dep = robot._taxels_from_frames(R, o, idx)
-            z = robot._joint_axes_world(R)
-            cols = torch.cross(z[..., None, :, :], p[..., :, None, :] - o[..., None, :, :], dim=-1)
-            # n_k^T J_k = sum_c n_c J[c, j] = (cols_j . n_k) masked by dependency
-            out[R_CONTACT_JN] = (cols * normals[:, None, :]).sum(-1) * dep  # (N, H, K, n)
-        else:
-            out[R_CONTACT_JN] = u.new_zeros(*u.shape[:2], 0, u.shape[-1])
+        ee_pos, ee_rot, jn = robot.planning_kinematics(q, idx, normals)  # jn (N, H, K, n)
+        out = {R_Q: q, R_QD: u, R_DQ: dq, R_EE_POS: ee_pos, R_EE_ROT: ee_rot, R_CONTACT_JN: jn}
         return TensorDict(out, batch_size=u.shape[:2], device=u.device)

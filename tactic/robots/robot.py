@@ -194,13 +194,20 @@ class Robot(torch.nn.Module):
         self._check(q)
         if not self._z_axes:
             return self._link_frames_general(q)
+        rots, origins = self._chain(q, keep=True)
+        return torch.stack(rots, -3), torch.stack(origins, -2)
+
+    def _chain(self, q: torch.Tensor, keep: bool):
+        """The FK recursion for z-axis joints: all link frames (lists) or only the last.
+
+        ``A = R_parent @ Fr`` is a product with a constant matrix; ``Rz(q)`` then only mixes
+        A's first two columns (elementwise), which avoids batched 3x3 matmuls.
+        """
         c, s = torch.cos(q), torch.sin(q)
         rots, origins = [], []
         R = p = None
         for j in range(self.n_dof):
             Fr, Fp = self._fixed[j, :3, :3], self._fixed[j, :3, 3]
-            # A = R_parent @ Fr is one GEMM with a constant matrix; Rz(q) then only mixes
-            # A's first two columns (elementwise), avoiding batched 3x3 matmuls
             if R is None:
                 A = Fr.expand(*q.shape[:-1], 3, 3)
                 p = Fp.expand(*q.shape[:-1], 3)
@@ -210,9 +217,10 @@ class Robot(torch.nn.Module):
             cj, sj = c[..., j, None], s[..., j, None]
             a0, a1 = A[..., :, 0], A[..., :, 1]
             R = torch.stack([a0 * cj + a1 * sj, a1 * cj - a0 * sj, A[..., :, 2]], -1)
-            rots.append(R)
-            origins.append(p)
-        return torch.stack(rots, -3), torch.stack(origins, -2)
+            if keep:
+                rots.append(R)
+                origins.append(p)
+        return (rots, origins) if keep else (R, p)
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         rots, origins = [], []
@@ -252,7 +260,32 @@ class Robot(torch.nn.Module):
     # ------------------------------------------------------------ end effector
     def ee_pose(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """End-effector position (..., 3) in m and rotation matrix (..., 3, 3)."""
-        return self._ee_from_frames(*self.link_frames(q))
+        self._check(q)
+        if not self._z_axes:
+            return self._ee_from_frames(*self.link_frames(q))
+        R, p = self._chain(q, keep=False)
+        off = self._ee_offset
+        return p + R @ off[:3, 3], R @ off[:3, :3]
+
+    def planning_kinematics(
+        self, q: torch.Tensor, idx=None, normals: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One FK pass for rollouts: EE position (..., 3), rotation (..., 3, 3), and the
+        normal Jacobian rows (..., K, n) of taxels ``idx`` along given ``normals`` (K, 3)
+        (or the negated current pad normals). K = 0 when ``idx`` is None or empty.
+        """
+        if idx is None or len(idx) == 0:
+            p, R = self.ee_pose(q)
+            return p, R, q.new_zeros(*q.shape[:-1], 0, self.n_dof)
+        Rl, o = self.link_frames(q)
+        p_ee, R_ee = self._ee_from_frames(Rl, o)
+        pk, n_out, dep = self._taxels_from_frames(Rl, o, idx)
+        n_c = -n_out if normals is None else normals
+        z = self._joint_axes_world(Rl)
+        cols = torch.cross(z[..., None, :, :], pk[..., :, None, :] - o[..., None, :, :], dim=-1)
+        # n_k^T J_k: column j is n_k . (z_j x (p_k - o_j)), masked by dependency
+        jn = (cols * n_c[..., :, None, :]).sum(-1) * dep
+        return p_ee, R_ee, jn
 
     def ee_jacobian(self, q: torch.Tensor) -> torch.Tensor:
         """Geometric end-effector Jacobian (..., 6, n): linear rows then angular rows."""

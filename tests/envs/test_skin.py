@@ -115,3 +115,27 @@ def test_force_filter_median_then_lowpass():
     assert np.allclose(f(np.array([7.0, 1.0])), [7.0, 1.0])
     with pytest.raises(ValueError):
         ForceFilter(2, window=0)
+
+
+def test_sensor_realism_is_off_by_default_and_configurable(robot):
+    model, data, ix, normal = _press_scene(robot, 8)
+    ball = model.body("ball").id
+    for _ in range(300):
+        data.xfrc_applied[ball, :3] = -10.0 * normal
+        mujoco.mj_step(model, data)
+    clean = Skin(model, robot, ix.robot_bodies, SkinConfig())
+    assert np.array_equal(clean.read(model, data), clean.read(model, data))  # deterministic
+    noisy = Skin(model, robot, ix.robot_bodies, SkinConfig(noise_std=0.5, offset_std=1.0))
+    rng = np.random.default_rng(0)
+    noisy.reset(rng)
+    a, b = noisy.read(model, data, rng), noisy.read(model, data, rng)
+    assert not np.array_equal(a, b)
+    assert a[8] == pytest.approx(10.0 + noisy._offset[8], abs=2.5)
+    # the driver filter smooths: a long median + low-pass reading varies less than raw
+    filt = Skin(
+        model, robot, ix.robot_bodies, SkinConfig(noise_std=0.5, median_window=5, lowpass_alpha=0.2)
+    )
+    filt.reset(np.random.default_rng(1))
+    raw = [noisy.read(model, data, rng)[8] for _ in range(60)]
+    smooth = [filt.read(model, data, rng)[8] for _ in range(60)]
+    assert np.std(smooth[20:]) < 0.5 * np.std(raw[20:])
