@@ -24,9 +24,9 @@ import numpy as np
 class ImpedanceConfig:
     """Gains of the joint-space compliant controller (per joint, base to hand)."""
 
-    kp: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 25.0, 25.0, 25.0)  # N m / rad
-    kd: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 4.0, 4.0, 4.0)  # N m s / rad
-    max_error: float = 0.08  # rad, |q_des - q| bound (anti wind-up under contact)
+    kp: tuple[float, ...] = (50.0, 50.0, 50.0, 50.0, 20.0, 20.0, 20.0)  # N m / rad
+    kd: tuple[float, ...] = (8.0, 8.0, 8.0, 8.0, 3.0, 3.0, 3.0)  # N m s / rad
+    max_error: float = 0.05  # rad, |q_des - q| bound (anti wind-up under contact)
 
 
 class JointImpedance:
