@@ -23,6 +23,7 @@ Episode end: success when the end-effector is within ``success_pos`` metres and
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -405,6 +406,28 @@ class MazeEnv(EnvBase):
         )
 
     # ------------------------------------------------------------------ helpers
+    def goal_observation(self) -> TensorDictBase:
+        """The observation the robot would have at the goal (for the latent goal cost).
+
+        Formed like any observation: the arm is placed at ``q_goal`` in the current layout
+        (poles at rest, joint velocities zero), the scene is rendered and the skin read
+        (resting contacts included), then the simulator state is restored exactly.
+        """
+        m, d = self.model, self.data
+        saved = copy.copy(d)  # MjData supports copy: a full snapshot of the state
+        self._place_poles(self._pole_home)
+        self._set_arm(self.goal_q)
+        filt = self.skin.filter
+        self.skin.filter = type(filt)(filt.n, 1, 1.0)  # one clean reading, no filter state
+        td = self._observe(clipped=False)
+        self.skin.filter = filt
+        d.qpos[:], d.qvel[:], d.act[:] = saved.qpos, saved.qvel, saved.act
+        d.mocap_pos[:], d.mocap_quat[:] = saved.mocap_pos, saved.mocap_quat
+        d.ctrl[:], d.time = saved.ctrl, saved.time
+        d.qacc_warmstart[:] = saved.qacc_warmstart
+        mujoco.mj_forward(m, d)
+        return td.get(keys.OBS)
+
     def straight_line_collides(self, n_points: int = 60) -> bool:
         """Whether joint-space interpolation from the start to ``q_goal`` hits a pole.
 

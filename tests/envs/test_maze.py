@@ -162,3 +162,16 @@ def test_dynamic_poles_move():
         off = e.data.mocap_pos[e.ix.pole_mocap[e._dyn]] - home
         assert (np.abs(off[:, 1]) <= 0.03 + 1e-9).all()
     e.close()
+
+
+def test_goal_observation(env):
+    env.set_seed(4)
+    td = env.reset()
+    qpos = env.data.qpos.copy()
+    g = env.goal_observation()
+    assert torch.allclose(g.get(keys.Q[1]), td.get(keys.GOAL_Q), atol=1e-6)
+    assert g.get(keys.RGB[1]).shape == td.get(keys.RGB).shape
+    assert not torch.equal(g.get(keys.RGB[1]), td.get(keys.RGB))
+    assert np.array_equal(env.data.qpos, qpos)  # state restored
+    td.set(keys.ACTION, torch.zeros(7))
+    env.step(td)  # and the episode goes on
