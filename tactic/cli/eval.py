@@ -40,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=None, help="episode length (default: task's)")
     p.add_argument("--video", action="store_true", help="record the first episode as mp4")
     p.add_argument("--threads", type=int, default=None, help="torch threads")
+    p.add_argument("--world-model", default=None, help="world-model checkpoint (learned variants)")
+    p.add_argument("--draft", default=None, help="draft-model checkpoint (two-fidelity)")
+    p.add_argument("--value", default=None, help="IQL value checkpoint")
     args = p.parse_args(argv)
 
     import torch
@@ -67,7 +70,9 @@ def main(argv: list[str] | None = None) -> int:
             ep_dir = out / "episodes" / name
             ep_dir.mkdir(parents=True, exist_ok=True)
             env = make(args.task, seed=args.seed, images=spec.uses_images, **overrides)
-            ctrl = make_controller(name)
+            ctrl = make_controller(
+                name, world_model=args.world_model, draft=args.draft, value=args.value
+            )
             task = progress.add_task(f"{name}", total=len(seeds))
             rows = []
             for i, seed in enumerate(seeds):

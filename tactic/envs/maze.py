@@ -409,6 +409,8 @@ class MazeEnv(EnvBase):
     def goal_observation(self) -> TensorDictBase:
         """The observation the robot would have at the goal (for the latent goal cost).
 
+        Returns a TensorDict holding the ``keys.OBS`` entries (same keys as a step's).
+
         Formed like any observation: the arm is placed at ``q_goal`` in the current layout
         (poles at rest, joint velocities zero), the scene is rendered and the skin read
         (resting contacts included), then the simulator state is restored exactly.
@@ -426,7 +428,7 @@ class MazeEnv(EnvBase):
         d.ctrl[:], d.time = saved.ctrl, saved.time
         d.qacc_warmstart[:] = saved.qacc_warmstart
         mujoco.mj_forward(m, d)
-        return td.get(keys.OBS)
+        return td.select(keys.OBS)
 
     def straight_line_collides(self, n_points: int = 60) -> bool:
         """Whether joint-space interpolation from the start to ``q_goal`` hits a pole.

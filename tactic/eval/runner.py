@@ -43,7 +43,8 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
     """Run one seeded episode to success or timeout."""
     env.set_seed(seed)
     td = env.reset()
-    controller.reset()
+    goal = env.goal_observation() if controller.needs_goal_observation else None
+    controller.reset(goal_observation=goal)
     tr = EpisodeTrace(seed=seed)
     while True:
         t = time.perf_counter()

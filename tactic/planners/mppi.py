@@ -8,7 +8,8 @@ One planning step, all batched over the N particles and H horizon steps:
    normal Jacobian at the current configuration (:mod:`tactic.planners.shaping`);
 3. candidate actions ``u = clip(mu + delta, -qd_max, qd_max)``; special particles: row 0 is
    the mean itself, row 1 the previous step's best sequence shifted by one step;
-4. one rollout-model call, per-step costs (N, H), discounted sum ``J`` (N,);
+4. one rollout-model call, per-step costs (N, H), discounted sum ``J`` (N,) plus an optional
+   terminal term; a model with ``rescore`` (two-fidelity) then re-scores its top-M;
 5. weights ``softmax(-(J - min J) / beta)``; mean and covariance moved toward the weighted
    sample moments with their own step sizes; covariance floor ``kappa``;
 6. return the first action of the updated mean; the mean is shifted by one step for the
@@ -186,6 +187,13 @@ class MPPI:
         u = torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
         return u, info
 
+    def total_cost(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
+        """Discounted per-step cost plus the terminal term, (N,)."""
+        J = discounted_sum(self.cost(rollout, state), self.cfg.gamma)
+        if self.terminal is not None:
+            J = J + self.terminal(rollout, state)
+        return J
+
     @torch.no_grad()
     def plan(self, state: TensorDictBase) -> torch.Tensor:
         """One MPPI iteration from ``state``; returns the (H, n) updated mean sequence.
@@ -198,10 +206,10 @@ class MPPI:
         t1 = time.perf_counter()
         rollout = self.model.rollout(state, u)
         t2 = time.perf_counter()
-        per_step = self.cost(rollout, state)  # (N, H)
-        J = discounted_sum(per_step, c.gamma)
-        if self.terminal is not None:
-            J = J + self.terminal(rollout, state)
+        J = self.total_cost(rollout, state)
+        rescore = getattr(self.model, "rescore", None)  # two-fidelity models re-score top-M
+        if rescore is not None:
+            J = rescore(state, u, rollout, J, lambda r: self.total_cost(r, state))
         if not bool(torch.isfinite(J).all()):
             bad = (~torch.isfinite(J)).sum().item()
             raise FloatingPointError(f"{bad} rollouts have non-finite cost; check the model")

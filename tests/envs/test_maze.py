@@ -169,9 +169,9 @@ def test_goal_observation(env):
     td = env.reset()
     qpos = env.data.qpos.copy()
     g = env.goal_observation()
-    assert torch.allclose(g.get(keys.Q[1]), td.get(keys.GOAL_Q), atol=1e-6)
-    assert g.get(keys.RGB[1]).shape == td.get(keys.RGB).shape
-    assert not torch.equal(g.get(keys.RGB[1]), td.get(keys.RGB))
+    assert torch.allclose(g.get(keys.Q), td.get(keys.GOAL_Q), atol=1e-6)
+    assert g.get(keys.RGB).shape == td.get(keys.RGB).shape
+    assert not torch.equal(g.get(keys.RGB), td.get(keys.RGB))
     assert np.array_equal(env.data.qpos, qpos)  # state restored
     td.set(keys.ACTION, torch.zeros(7))
     env.step(td)  # and the episode goes on

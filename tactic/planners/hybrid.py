@@ -1,0 +1,321 @@
+"""Hybrid rollouts (F_k + F_l), latent costs, two-fidelity re-scoring and the value term.
+
+:class:`HybridRollout` implements the rollout-model interface of
+:mod:`tactic.planners.rollout`: for N candidate sequences it rolls out the analytical
+kinematics F_k and the learned latent dynamics F_l together, in one call each. The latent
+context is a rolling buffer of the last L encoded observations (and the actions executed
+between them), so each control step encodes only the newest observation (:meth:`observe`).
+
+Two-fidelity planning (paper Appendix D2): the draft predictor rolls out all N particles;
+the planner computes their costs, then :meth:`HybridRollout.rescore` re-rolls the top-M
+(lowest draft cost) with the full predictor and replaces their costs. A safeguard compares
+the draft's one-step prediction of the executed action with the next encoded observation;
+when ``||z_draft_{t+1} - z_{t+1}|| > tau_draft`` the full model scores every particle for
+the next ``T_full`` steps.
+
+Variants: ``use_kinematics=False`` is TACTIC-L (latent only: joint quantities come from the
+joint-state decoder, there is no end-effector tracking term); ``use_latent=False`` is F_k
+alone (TACTIC-K, see :class:`~tactic.planners.rollout.KinematicRollout`).
+
+Costs (:class:`HybridCost`, Appendix E), per step (N, H):
+``w_kin c_kin + w_safety (c_active + c_pred) + w_goal c_goal`` and the terminal
+``-lambda_V V(z_hat_{t+H}, z_g)`` when a value model is given.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from tactic import keys
+from tactic.planners.costs import KinematicCost, hinge_sq
+from tactic.planners.rollout import (
+    R_CONTACT_JN,
+    R_DQ,
+    R_EE_POS,
+    R_EE_ROT,
+    R_Q,
+    R_QD,
+    KinematicRollout,
+)
+
+log = logging.getLogger(__name__)
+
+R_LATENT = "latent"  # (N, H, d_z) predicted latents
+R_Z_GOAL = "z_goal"  # (N, H, d_z) goal latent, expanded (a view)
+R_CONTACT_P = "contact_prob"  # (N, H, N_s) decoded contact probabilities
+R_Q_DEC = "q_decoded"  # (N, H, n) joints from the joint-state decoder
+
+
+@dataclass
+class HybridConfig:
+    """Hybrid model and latent-cost settings (paper Appendix A, D2, E, F)."""
+
+    use_kinematics: bool = True  # F_k (False: TACTIC-L)
+    two_fidelity: bool = True  # draft for all particles, full model for the top-M
+    top_m: int = 10  # M
+    tau_draft: float = 0.1  # tau_draft, one-step draft error threshold
+    t_full: int = 4  # T_full, steps scored by the full model after a large draft error
+    contact_prob: float = 0.5  # decoded probability above which a taxel is in contact
+    w_goal: float = 1.0  # w_goal
+    lambda_v: float = 0.1  # lambda_V, terminal value weight
+
+
+class HybridRollout:
+    """F_k and F_l rolled out together for a batch of action sequences.
+
+    Args:
+        robot: kinematics (dtype/device of the planner).
+        world: a trained :class:`~tactic.models.WorldModel` (full predictor and decoders).
+        draft: optional :class:`~tactic.models.DraftWorldModel` (enables two-fidelity).
+        cfg: settings.
+        dt, f_min: as for :class:`KinematicRollout`.
+    """
+
+    def __init__(
+        self,
+        robot,
+        world,
+        draft=None,
+        cfg: HybridConfig | None = None,
+        dt: float = 0.025,
+        f_min: float = 2.0,
+    ) -> None:
+        self.robot, self.world, self.draft = robot, world.eval(), draft
+        if draft is not None:
+            draft.eval()
+        self.cfg = cfg or HybridConfig()
+        self.kinematic = KinematicRollout(robot, dt, f_min)
+        self.L = world.context
+        self.reset()
+
+    # ------------------------------------------------------------------ context
+    def reset(self) -> None:
+        """Forget the latent history, the goal latent and the fallback state."""
+        self.z_hist: list[torch.Tensor] = []  # up to L latents (d_z,)
+        self.a_hist: list[torch.Tensor] = []  # up to L-1 executed actions (7,)
+        self.z_goal: torch.Tensor | None = None
+        self.full_steps_left = 0
+        self._draft_next: torch.Tensor | None = None
+        self.fallbacks = 0  # times the draft safeguard triggered in this episode
+        self.last_draft_error = float("nan")
+
+    @torch.no_grad()
+    def set_goal(self, goal_obs: TensorDictBase) -> None:
+        """Encode the goal observation into z_g."""
+        self.z_goal = self.world.encode(goal_obs.unsqueeze(0))[0].to(self.robot.q_min)
+
+    @torch.no_grad()
+    def observe(self, obs: TensorDictBase, last_action: torch.Tensor | None = None) -> None:
+        """Push the newest observation (and the action that led to it) into the context."""
+        z = self.world.encode(obs.unsqueeze(0))[0].to(self.robot.q_min)
+        if self._draft_next is not None:
+            err = float((self._draft_next - z).norm())
+            self.last_draft_error = err
+            if err > self.cfg.tau_draft:
+                if self.full_steps_left == 0:
+                    self.fallbacks += 1
+                    log.debug(
+                        "draft error %.3f > %.3f: full model for %d steps",
+                        err,
+                        self.cfg.tau_draft,
+                        self.cfg.t_full,
+                    )
+                self.full_steps_left = self.cfg.t_full
+            elif self.full_steps_left > 0:
+                self.full_steps_left -= 1
+        if last_action is not None and self.z_hist:
+            self.a_hist = (self.a_hist + [last_action.to(z)])[-(self.L - 1) :]
+        if not self.z_hist:  # episode start: repeat the first latent, mean actions
+            self.z_hist = [z] * self.L
+        else:
+            self.z_hist = (self.z_hist + [z])[-self.L :]
+
+    def _context(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        if not self.z_hist:
+            raise RuntimeError("call observe(obs) before planning")
+        z = torch.stack(self.z_hist)[None]  # (1, L, d)
+        if len(self.a_hist) < self.L - 1:
+            return z, None
+        return z, torch.stack(self.a_hist)[None]  # (1, L-1, 7)
+
+    @property
+    def using_draft(self) -> bool:
+        return self.draft is not None and self.cfg.two_fidelity and self.full_steps_left == 0
+
+    # ------------------------------------------------------------------ rollout
+    @torch.no_grad()
+    def rollout(self, state: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
+        """Rollout TensorDict (N, H): kinematic entries plus latents and decodings."""
+        z_ctx, a_ctx = self._context()
+        model = self.draft if self.using_draft else self.world
+        z_hat = model.rollout(z_ctx, actions.to(z_ctx), a_ctx).to(actions)
+        out = self._assemble(state, actions, z_hat)
+        if self.draft is not None:
+            # the draft's one-step prediction for the first action of the executed mean is
+            # checked against the next observation; MPPI's particle 0 is the mean
+            z1 = (
+                z_hat[0, 0]
+                if self.using_draft
+                else self.draft.rollout(z_ctx, actions[:1].to(z_ctx), a_ctx)[0, 0].to(actions)
+            )
+            self._draft_next = z1
+        return out
+
+    def _assemble(self, state, actions, z_hat) -> TensorDictBase:
+        N, H = actions.shape[:2]
+        if self.cfg.use_kinematics:
+            td = self.kinematic.rollout(state, actions)
+        else:
+            q = self.world.decode_q(z_hat).to(actions)
+            q0 = state.get(keys.Q).to(actions)
+            dq = torch.diff(q, dim=1, prepend=q0.expand(N, 1, -1))
+            idx, normals = self.kinematic.contacts(state)
+            ee_pos, ee_rot, jn = self.robot.planning_kinematics(q, idx, normals)
+            td = TensorDict(
+                {
+                    R_Q: q,
+                    R_QD: actions,
+                    R_DQ: dq,
+                    R_EE_POS: ee_pos,
+                    R_EE_ROT: ee_rot,
+                    R_CONTACT_JN: jn,
+                },
+                batch_size=[N, H],
+            )
+        td.set(R_LATENT, z_hat)
+        td.set(R_CONTACT_P, self.world.decode_contacts(z_hat).to(actions))
+        td.set(R_Q_DEC, self.world.decode_q(z_hat).to(actions))
+        if self.z_goal is not None:
+            td.set(R_Z_GOAL, self.z_goal.expand(N, H, -1))
+        return td
+
+    @torch.no_grad()
+    def rescore(self, state, actions, rollout, J, total_cost) -> torch.Tensor:
+        """Two-fidelity: re-roll the top-M draft candidates with the full model.
+
+        Args:
+            actions: (N, H, n) candidates; rollout: their (draft) rollout; J: (N,) costs.
+            total_cost: ``fn(rollout TensorDict) -> (N',)`` the planner's total cost.
+
+        Returns:
+            (N,) costs with the top-M replaced by their full-model costs.
+        """
+        if not self.using_draft:
+            return J
+        m = min(self.cfg.top_m, J.shape[0])
+        top = torch.topk(J, m, largest=False).indices
+        z_ctx, a_ctx = self._context()
+        z_full = self.world.rollout(z_ctx, actions[top].to(z_ctx), a_ctx).to(actions)
+        sub = self._assemble(state, actions[top], z_full)
+        J = J.clone()
+        J[top] = total_cost(sub)
+        return J
+
+
+class HybridCost:
+    """Per-step hybrid cost (N, H): kinematic terms, c_active + c_pred, c_goal.
+
+    Args:
+        robot: kinematics. kinematic: the :class:`KinematicCost` (weights, k_spr, F_safe).
+        cfg: latent weights. use_ee: keep the end-effector tracking term (False for
+            TACTIC-L, whose goal is the latent goal).
+    """
+
+    def __init__(
+        self, robot, kinematic: KinematicCost, cfg: HybridConfig | None = None, use_ee: bool = True
+    ) -> None:
+        self.robot, self.kin, self.cfg, self.use_ee = (
+            robot,
+            kinematic,
+            cfg or HybridConfig(),
+            use_ee,
+        )
+
+    def terms(self, rollout: TensorDictBase, state: TensorDictBase) -> dict[str, torch.Tensor]:
+        out = self.kin.terms(rollout, state)
+        if not self.use_ee:
+            out.pop("ee_pos", None)
+            out.pop("ee_rot", None)
+        c = self.kin.cfg
+        if R_CONTACT_P in rollout.keys():
+            out["pred"] = c.w_safety * predicted_force_cost(
+                self.robot,
+                rollout.get(R_CONTACT_P),
+                rollout.get(R_Q_DEC),
+                rollout.get(R_Q),
+                rollout.get(R_DQ),
+                c.k_spr,
+                c.f_safe,
+                self.cfg.contact_prob,
+            )
+        if R_Z_GOAL in rollout.keys():
+            out["goal"] = self.cfg.w_goal * (
+                rollout.get(R_LATENT) - rollout.get(R_Z_GOAL)
+            ).square().sum(-1)
+        return out
+
+    def __call__(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
+        return torch.stack(list(self.terms(rollout, state).values())).sum(0)
+
+
+def contact_onsets(prob: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
+    """First horizon step with decoded contact per taxel: (N, H, K) -> (N, K); H if none."""
+    hit = prob > threshold
+    H = prob.shape[1]
+    steps = torch.arange(H, device=prob.device)[None, :, None].expand_as(hit)
+    return torch.where(hit, steps, H).min(dim=1).values
+
+
+def predicted_force_cost(
+    robot, prob, q_decoded, q_kin, dq, k_spr: float, f_safe: float, threshold: float = 0.5
+) -> torch.Tensor:
+    """c_pred (N, H): decoded contact onset + spring model after onset, hinge^2 over F_safe.
+
+    For each taxel the onset step tau_k is the first with decoded probability above
+    ``threshold``; the decoded configuration at onset fixes the contact normal (the
+    negated outward pad normal there); after onset the compression accumulates along it,
+    ``delta <- max(0, delta - Jn dq)`` with Jn at the rolled-out configurations; force
+    ``k_spr delta``; ``[f - F_safe]_+^2`` averaged over all taxels.
+
+    Args:
+        prob: (N, H, N_s) decoded contact probabilities. q_decoded: (N, H, n).
+        q_kin: (N, H, n) rolled-out joints (F_k, or decoded for TACTIC-L). dq: (N, H, n).
+    """
+    N, H, K = prob.shape
+    onset = contact_onsets(prob, threshold)  # (N, K)
+    if bool((onset >= H).all()):
+        return prob.new_zeros(N, H)
+    ref = q_decoded.gather(1, onset.clamp(max=H - 1)[..., None].expand(N, K, q_decoded.shape[-1]))
+    _, n_out = robot.taxel_poses(ref)  # (N, K, K, 3): every taxel at every taxel's onset q
+    normals = -torch.diagonal(n_out, dim1=1, dim2=2).transpose(1, 2)  # (N, K, 3)
+    idx = torch.arange(K, device=prob.device)
+    _, _, jn = robot.planning_kinematics(q_kin, idx, normals[:, None])  # (N, H, K, n)
+    dx = (jn * dq[..., None, :]).sum(-1)  # (N, H, K)
+    steps = torch.arange(H, device=prob.device)[None, :, None]
+    after = steps > onset[:, None, :]  # compression accumulates after onset
+    delta = prob.new_zeros(N, K)
+    forces = []
+    for i in range(H):
+        delta = torch.where(after[:, i], (delta - dx[:, i]).clamp(min=0), delta)
+        forces.append(k_spr * delta)
+    return hinge_sq(torch.stack(forces, 1), f_safe)
+
+
+def value_terminal(value_model, lambda_v: float = 0.1):
+    """MPPI terminal term ``-lambda_V V(z_hat_{t+H}, z_g)`` over a hybrid rollout, (N,)."""
+
+    @torch.no_grad()
+    def terminal(rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
+        if R_Z_GOAL not in rollout.keys():
+            raise KeyError("the value term needs a goal latent: call HybridRollout.set_goal")
+        z_end = rollout.get(R_LATENT)[:, -1]
+        z_goal = rollout.get(R_Z_GOAL)[:, -1]
+        return -lambda_v * value_model.value(
+            z_end.to(value_model.device), z_goal.to(value_model.device)
+        ).to(z_end)
+
+    return terminal
