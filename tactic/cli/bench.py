@@ -26,11 +26,27 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     k.add_argument("--repeats", type=int, default=50)
     pl = sub.add_parser("planner", help="TACTIC-K planning step, and peers side by side")
-    pl.add_argument("--sizes", type=int, nargs="+", default=[100, 8, 1000, 30],
-                    help="pairs N H (default: 100 8 1000 30)")
+    pl.add_argument(
+        "--sizes",
+        type=int,
+        nargs="+",
+        default=[100, 8, 1000, 30],
+        help="pairs N H (default: 100 8 1000 30)",
+    )
     pl.add_argument("--repeats", type=int, default=30)
     pl.add_argument("--steps", type=int, default=60, help="closed-loop steps of the comparison")
     pl.add_argument("--no-peers", action="store_true", help="skip torchrl / pytorch_mppi")
+    c = sub.add_parser("controller", help="latency breakdown of control steps in the Maze")
+    c.add_argument("--controller", default="tactic")
+    c.add_argument("--steps", type=int, default=120)
+    c.add_argument("--world-model", default=None)
+    c.add_argument("--draft", default=None)
+    c.add_argument("--value", default=None)
+    c.add_argument(
+        "--all-full",
+        action="store_true",
+        help="also time the full model scoring every particle (no two-fidelity)",
+    )
     e = sub.add_parser("env", help="Maze environment step")
     e.add_argument("--steps", type=int, default=100)
     e.add_argument("--image-size", type=int, default=64)
@@ -46,6 +62,17 @@ def main(argv: list[str] | None = None) -> int:
         res = {"tactic_k_step": bench_latency(sizes, args.repeats)}
         if not args.no_peers:
             res["peers"] = bench_peers(sizes, max(5, args.repeats // 2), args.steps)
+    elif args.what == "controller":
+        import dataclasses
+
+        from tactic.planners.bench import bench_controller
+        from tactic.planners.hybrid import HybridConfig
+
+        kw = {"world_model": args.world_model, "draft": args.draft, "value": args.value}
+        res = {"two_fidelity": bench_controller(args.controller, args.steps, **kw)}
+        if args.all_full:
+            full = dataclasses.replace(HybridConfig(), two_fidelity=False)
+            res["all_full"] = bench_controller(args.controller, args.steps, hybrid=full, **kw)
     else:
         res = b.bench_env(args.steps, args.image_size)
     print(json.dumps({"benchmark": args.what, "machine": b.machine(), "results": res}, indent=2))

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import math
+import time
 from dataclasses import dataclass, field
 
 import mujoco
@@ -151,6 +152,7 @@ class MazeEnv(EnvBase):
         self._radius = cfg.proximity.radius_px or radius_for_resolution(cfg.scene.camera.height)
         self._rng = np.random.default_rng(seed)
         self._steps = 0
+        self.timings: dict[str, float] = {}  # ms of the last observation's render and mask
         self.goal_q = np.zeros(7)
         self.goal_pos = np.zeros(3)
         self.goal_rot = np.eye(3)
@@ -367,7 +369,9 @@ class MazeEnv(EnvBase):
             keys.EE_QUAT[1]: t(_mat_to_quat(R)),
         }
         if self.camera is not None:
+            t0 = time.perf_counter()
             img = self.camera.render(d)
+            t1 = time.perf_counter()
             T = self.camera.extrinsic(d)
             taxels_cam = (d.site_xpos[self._taxel_sites] - T[:3, 3]) @ T[:3, :3]
             prox = proximity_mask(
@@ -380,6 +384,10 @@ class MazeEnv(EnvBase):
                 f_min=self.cfg.proximity.f_min,
                 radius_px=self._radius,
             )
+            self.timings = {
+                "render_ms": (t1 - t0) * 1e3,
+                "mask_ms": (time.perf_counter() - t1) * 1e3,
+            }
             obs[keys.RGB[1]] = t(img["rgb"], torch.uint8)
             obs[keys.DEPTH[1]] = t(img["depth"])
             obs[keys.SEGMENTATION[1]] = t(img["segmentation"], torch.int64)

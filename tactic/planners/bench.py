@@ -56,8 +56,11 @@ def reaching_problem(robot, forces: torch.Tensor | None = None) -> TensorDict:
     p, R = robot.ee_pose((q0 + torch.tensor(DQ_GOAL)).to(robot.q_min))
     return TensorDict(
         {
-            keys.OBS: {"q": q0, "qd": torch.zeros(7),
-                       "tactile": torch.zeros(22) if forces is None else forces},
+            keys.OBS: {
+                "q": q0,
+                "qd": torch.zeros(7),
+                "tactile": torch.zeros(22) if forces is None else forces,
+            },
             keys.GOAL: {"ee_pos": p.float(), "ee_quat": _quat(R)},
         },
         batch_size=[],
@@ -86,12 +89,19 @@ def bench_latency(sizes=((100, 8), (1000, 30)), repeats: int = 30) -> list[dict]
                 total.append((time.perf_counter() - t) * 1e3)
                 for k in parts:
                     parts[k].append(mppi.stats[k])
-            rows.append({
-                "n_particles": n, "horizon": h, "active_contacts": contacts,
-                "total_median_ms": float(np.median(total)),
-                "total_p90_ms": float(np.percentile(total, 90)),
-                **{k.replace("_ms", "_median_ms"): float(np.median(v)) for k, v in parts.items()},
-            })
+            rows.append(
+                {
+                    "n_particles": n,
+                    "horizon": h,
+                    "active_contacts": contacts,
+                    "total_median_ms": float(np.median(total)),
+                    "total_p90_ms": float(np.percentile(total, 90)),
+                    **{
+                        k.replace("_ms", "_median_ms"): float(np.median(v))
+                        for k, v in parts.items()
+                    },
+                }
+            )
     return rows
 
 
@@ -120,8 +130,12 @@ class _Reach:
 def _ours(robot, state, n, h):
     cfg = MPPIConfig(n_particles=n, horizon=h)
     cfg.shaping.use_shaping = cfg.shaping.use_qp = False  # plain reaching: no contacts
-    mppi = MPPI(robot, KinematicRollout(robot, cfg.dt), KinematicCost(
-        robot, KinematicCostConfig(w_coll=0.0)), cfg)
+    mppi = MPPI(
+        robot,
+        KinematicRollout(robot, cfg.dt),
+        KinematicCost(robot, KinematicCostConfig(w_coll=0.0)),
+        cfg,
+    )
 
     def plan(st):
         mppi.plan(st)
@@ -140,8 +154,15 @@ def _pytorch_mppi(robot, state, n, h):
     reach = _Reach(robot, state)
     sigma = torch.eye(7) * 0.3**2
     ctrl = PMPPI(
-        lambda x, u: x + 0.025 * u, reach.step_cost, 7, sigma, num_samples=n, horizon=h,
-        lambda_=1.0, u_min=-robot.qd_max, u_max=robot.qd_max,
+        lambda x, u: x + 0.025 * u,
+        reach.step_cost,
+        7,
+        sigma,
+        num_samples=n,
+        horizon=h,
+        lambda_=1.0,
+        u_min=-robot.qd_max,
+        u_max=robot.qd_max,
     )
 
     def plan(st):
@@ -166,10 +187,10 @@ def _torchrl_mppi(robot, state, n, h):
         def forward(self, q, u):
             q1 = q + 0.025 * u
             return q1, -reach.step_cost(q1.reshape(-1, 7), u.reshape(-1, 7)).reshape(
-                *q.shape[:-1], 1)
+                *q.shape[:-1], 1
+            )
 
-    world = TensorDictModule(KinematicWorld(), in_keys=["q", "action"],
-                             out_keys=["q", "reward"])
+    world = TensorDictModule(KinematicWorld(), in_keys=["q", "action"], out_keys=["q", "reward"])
 
     class Env(ModelBasedEnvBase):
         def __init__(self):
@@ -191,8 +212,9 @@ def _torchrl_mppi(robot, state, n, h):
     adv = TDLambdaEstimator(gamma=0.98, lmbda=0.95, value_network=value)
     # temperature 1 overflows exp(temperature * advantage) at these cost scales (torchrl does
     # not subtract the maximum); 0.02 keeps it finite
-    planner = MPPIPlanner(env, adv, temperature=0.02, planning_horizon=h, optim_steps=1,
-                          num_candidates=n, top_k=n)
+    planner = MPPIPlanner(
+        env, adv, temperature=0.02, planning_horizon=h, optim_steps=1, num_candidates=n, top_k=n
+    )
 
     def plan(st):
         td = TensorDict({"q": st.get(keys.Q)}, batch_size=[])
@@ -205,8 +227,9 @@ def _torchrl_mppi(robot, state, n, h):
 PEERS = {"tactic": _ours, "pytorch_mppi": _pytorch_mppi, "torchrl_mppi": _torchrl_mppi}
 
 
-def bench_peers(sizes=((100, 8), (1000, 30)), repeats: int = 20, steps: int = 60,
-                budget_ms: float | None = None) -> list[dict]:
+def bench_peers(
+    sizes=((100, 8), (1000, 30)), repeats: int = 20, steps: int = 60, budget_ms: float | None = None
+) -> list[dict]:
     """Latency per planning step and closed-loop reaching cost for an equal time budget.
 
     ``budget_ms`` per control step defaults to 1.5x our own median step time at that size.
@@ -239,12 +262,78 @@ def bench_peers(sizes=((100, 8), (1000, 30)), repeats: int = 20, steps: int = 60
                 q = q + 0.025 * u
                 running += float(reach.step_cost(q[None], u[None])[0])
             p, _ = robot.ee_pose(q)
-            rows.append({
-                "planner": name, "n_particles": n, "horizon": h,
-                "step_median_ms": latency[name]["median_ms"],
-                "step_p90_ms": latency[name]["p90_ms"],
-                "budget_ms": budget, "iterations_per_step_mean": float(np.mean(iters)),
-                "closed_loop_cost": running,
-                "final_ee_error_m": float((p - st.get(keys.GOAL_POS)).norm()),
-            })
+            rows.append(
+                {
+                    "planner": name,
+                    "n_particles": n,
+                    "horizon": h,
+                    "step_median_ms": latency[name]["median_ms"],
+                    "step_p90_ms": latency[name]["p90_ms"],
+                    "budget_ms": budget,
+                    "iterations_per_step_mean": float(np.mean(iters)),
+                    "closed_loop_cost": running,
+                    "final_ee_error_m": float((p - st.get(keys.GOAL_POS)).norm()),
+                }
+            )
     return rows
+
+
+def bench_controller(
+    name: str = "tactic", steps: int = 120, seed: int = 0, **controller_kwargs
+) -> dict:
+    """Latency breakdown of full control steps in a real Maze episode (paper Appendix A).
+
+    Parts (median / p90 ms over ``steps`` steps, episodes restarted when they end): render,
+    proximity-mask generation, encoding, sampling + shaping + QP, kinematic rollout, latent
+    (draft) rollout and decoding, full-model re-scoring, scoring, MPPI update, and the whole
+    step (planner call + environment step).
+    """
+    from tactic.envs import make
+    from tactic.planners.controller import CONTROLLERS, make_controller
+
+    ctrl = make_controller(name, **controller_kwargs)
+    env = make("maze", seed=seed, images=CONTROLLERS[name].uses_images)
+    model = ctrl.mppi.model
+    parts: dict[str, list[float]] = {}
+
+    def add(k, v):
+        parts.setdefault(k, []).append(float(v))
+
+    env.set_seed(seed)
+    td = env.reset()
+    ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        ctrl(td)
+        t1 = time.perf_counter()
+        out = env.step(td)["next"]
+        t2 = time.perf_counter()
+        st = ctrl.mppi.stats
+        for k in ("sample_ms", "cost_ms", "update_ms"):
+            add(k, st[k])
+        tm = getattr(model, "timings", {})
+        for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
+            if k in tm:
+                add(k, tm[k])
+        if not tm:
+            add("kinematic_ms", st["rollout_ms"])
+        if "full_model_all" in tm:
+            add("full_model_all", tm["full_model_all"])
+        for k, v in env.timings.items():
+            add(k, v)
+        add("planner_ms", (t1 - t0) * 1e3)
+        add("env_step_ms", (t2 - t1) * 1e3)
+        add("control_step_ms", (t2 - t0) * 1e3)
+        td = out
+        if out.get(keys.DONE).item():
+            td = env.reset()
+            ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
+    env.close()
+    res = {"controller": name, "steps": steps}
+    for k, v in parts.items():
+        if k == "full_model_all":
+            res["fraction_steps_full_model"] = float(np.mean(v))
+            continue
+        res[k.replace("_ms", "_median_ms")] = float(np.median(v))
+        res[k.replace("_ms", "_p90_ms")] = float(np.percentile(v, 90))
+    return res

@@ -25,6 +25,7 @@ Costs (:class:`HybridCost`, Appendix E), per step (N, H):
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 
 import torch
@@ -102,6 +103,7 @@ class HybridRollout:
         self._draft_next: torch.Tensor | None = None
         self.fallbacks = 0  # times the draft safeguard triggered in this episode
         self.last_draft_error = float("nan")
+        self.timings: dict[str, float] = {}  # ms of the last observe / rollout / rescore
 
     @torch.no_grad()
     def set_goal(self, goal_obs: TensorDictBase) -> None:
@@ -111,7 +113,9 @@ class HybridRollout:
     @torch.no_grad()
     def observe(self, obs: TensorDictBase, last_action: torch.Tensor | None = None) -> None:
         """Push the newest observation (and the action that led to it) into the context."""
+        t0 = time.perf_counter()
         z = self.world.encode(obs.unsqueeze(0))[0].to(self.robot.q_min)
+        self.timings["encode_ms"] = (time.perf_counter() - t0) * 1e3
         if self._draft_next is not None:
             err = float((self._draft_next - z).norm())
             self.last_draft_error = err
@@ -152,8 +156,16 @@ class HybridRollout:
         """Rollout TensorDict (N, H): kinematic entries plus latents and decodings."""
         z_ctx, a_ctx = self._context()
         model = self.draft if self.using_draft else self.world
+        t0 = time.perf_counter()
         z_hat = model.rollout(z_ctx, actions.to(z_ctx), a_ctx).to(actions)
+        t1 = time.perf_counter()
         out = self._assemble(state, actions, z_hat)
+        self.timings.update(
+            latent_ms=(t1 - t0) * 1e3,
+            kinematic_ms=self._kin_ms,
+            decode_ms=(time.perf_counter() - t1) * 1e3 - self._kin_ms,
+            full_model_all=float(not self.using_draft),
+        )
         if self.draft is not None:
             # the draft's one-step prediction for the first action of the executed mean is
             # checked against the next observation; MPPI's particle 0 is the mean
@@ -167,6 +179,7 @@ class HybridRollout:
 
     def _assemble(self, state, actions, z_hat) -> TensorDictBase:
         N, H = actions.shape[:2]
+        t0 = time.perf_counter()
         if self.cfg.use_kinematics:
             td = self.kinematic.rollout(state, actions)
         else:
@@ -186,6 +199,7 @@ class HybridRollout:
                 },
                 batch_size=[N, H],
             )
+        self._kin_ms = (time.perf_counter() - t0) * 1e3
         td.set(R_LATENT, z_hat)
         td.set(R_CONTACT_P, self.world.decode_contacts(z_hat).to(actions))
         td.set(R_Q_DEC, self.world.decode_q(z_hat).to(actions))
@@ -205,7 +219,9 @@ class HybridRollout:
             (N,) costs with the top-M replaced by their full-model costs.
         """
         if not self.using_draft:
+            self.timings["rescore_ms"] = 0.0
             return J
+        t0 = time.perf_counter()
         m = min(self.cfg.top_m, J.shape[0])
         top = torch.topk(J, m, largest=False).indices
         z_ctx, a_ctx = self._context()
@@ -213,6 +229,7 @@ class HybridRollout:
         sub = self._assemble(state, actions[top], z_full)
         J = J.clone()
         J[top] = total_cost(sub)
+        self.timings["rescore_ms"] = (time.perf_counter() - t0) * 1e3
         return J
 
 
