@@ -4,6 +4,11 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
+import torch  # noqa: E402
+
+# the test workloads are tiny: one thread avoids OpenMP contention (tens of times slower
+# when the machine is busy) and makes timings of the suite predictable
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")
