@@ -117,15 +117,10 @@ def _kinematic(
 
 
 def _load_self_collision(dtype, device):
-    """The shipped self-collision classifier as a cost, or None if it is not available."""
-    try:
-        from tactic.planners.collision import load_self_collision, self_collision_cost
-    except ImportError:
-        return None
-    try:
-        net = load_self_collision().to(device=device, dtype=dtype)
-    except FileNotFoundError:
-        return None
+    """The shipped self-collision classifier as a cost ``q (..., n) -> (...)`` (c_coll)."""
+    from tactic.planners.collision import load_self_collision, self_collision_cost
+
+    net = load_self_collision().to(device=device, dtype=dtype)
     return lambda q: self_collision_cost(net, q)
 
 
