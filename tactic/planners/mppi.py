@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 from tensordict import TensorDictBase
@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 from tactic import keys
 from tactic.planners.costs import discounted_sum
 from tactic.planners.sampling import HaltonSplineNoise, NoiseConfig
-from tactic.planners.shaping import ShapingConfig, shape_perturbations
+from tactic.planners.shaping import ShapingConfig, safety_projection, shape_perturbations
 
 
 @dataclass
@@ -51,6 +51,7 @@ class MPPIConfig:
     gamma: float = 0.98  # discount over the horizon
     n_execute: int = 1  # m: actions executed before replanning
     special_particles: bool = True  # keep the mean and the shifted previous best
+    project_executed: bool = True  # the executed action also satisfies the safety QP
     seed: int = 0  # Halton scrambling
     fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
@@ -147,6 +148,7 @@ class MPPI:
         self.mu = like.new_zeros(c.horizon, self.robot.n_dof)  # (H, n) rad/s
         self.cov = torch.eye(self.robot.n_dof, dtype=like.dtype, device=like.device) * c.init_std**2
         self.best: torch.Tensor | None = None  # (H, n)
+        self._viol: torch.Tensor | None = None  # (K_viol, n) QP rows of the last sample
         self.noise.reset()
 
     def shift(self, steps: int = 1) -> None:
@@ -156,7 +158,13 @@ class MPPI:
             self.best = torch.cat([self.best[steps:], self.best[-1:].expand(steps, -1)])
 
     def sample(self, state: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        """Candidate action sequences (N, H, n) for ``state`` and shaping info."""
+        """Candidate action sequences (N, H, n) for ``state`` and shaping info.
+
+        Order: noise -> contact shaping -> special particles -> velocity limits -> safety
+        QP, so every particle, the special ones included, satisfies the safety cone of the
+        contacts above F_safe (the QP's solution is then clipped to the limits again, which
+        keeps it inside the cone for all but the clipped components).
+        """
         c = self.cfg
         q = state.get(keys.Q).to(self.mu)
         forces = state.get(keys.TACTILE).to(self.mu)
@@ -164,27 +172,33 @@ class MPPI:
         _validate("forces", forces)
         L = torch.linalg.cholesky(self.cov)
         delta = self.noise.sample(L)  # (N, H, n) rad/s
-        info = {}
+        info: dict = {}
         sh = c.shaping
-        if sh.use_shaping or sh.use_qp:
-            if bool((forces > sh.f_min).any()):
-                jn = self.robot.normal_jacobians(q)  # (22, n) at the current configuration
-                out = shape_perturbations(delta, self.mu, jn, forces, sh)
-                delta = out.delta
-                info = {
-                    "n_active": int(out.active.sum()),
-                    "n_violating": int(out.violating.sum()),
-                    "qp_modified": int(out.modified.sum()),
-                }
-            elif sh.use_shaping:
-                # no contact: G_force = 0, G_null = I, so S = sigma_null_eff I
-                delta = delta * (sh.sigma_null**2 + sh.sigma_min**2) ** 0.5
+        contact = bool((forces > sh.f_min).any())
+        jn = self.robot.normal_jacobians(q) if contact else None  # (22, n) at q_t
+        if sh.use_shaping and contact:
+            out = shape_perturbations(delta, self.mu, jn, forces, replace(sh, use_qp=False))
+            delta = out.delta
+            info["n_active"] = int(out.active.sum())
+        elif sh.use_shaping:
+            # no contact: G_force = 0, G_null = I, so S = sigma_null_eff I
+            delta = delta * (sh.sigma_null**2 + sh.sigma_min**2) ** 0.5
         u = self.mu + delta
         if c.special_particles:
             u[0] = self.mu
             if self.best is not None and c.n_particles > 1:
                 u[1] = self.best
-        u = torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
+        u = self._clip(u)
+        self._viol = None
+        if sh.use_qp and contact:
+            viol = (forces > sh.f_min) & (forces >= sh.f_safe)
+            if bool(viol.any()):
+                self._viol = jn[viol]
+                y, modified = safety_projection(
+                    u - self.mu, self.mu, self._viol, max_enum=sh.qp_max_enum
+                )
+                u = self._clip(self.mu + y)
+                info.update(n_violating=int(viol.sum()), qp_modified=int(modified.sum()))
         return u, info
 
     def total_cost(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
@@ -235,10 +249,26 @@ class MPPI:
         }
         return self.mu
 
+    def _clip(self, u: torch.Tensor) -> torch.Tensor:
+        return torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
+
     def step(self, state: TensorDictBase) -> torch.Tensor:
-        """Plan, return the first ``n_execute`` actions (m, n), warm-start for next call."""
+        """Plan, return the first ``n_execute`` actions (m, n), warm-start for next call.
+
+        With ``project_executed`` the executed actions are projected onto the safety cone
+        too: the step-size update keeps ``(1 - alpha)`` of the old mean, which was built for
+        the previous contacts and may push into a contact that is now above F_safe.
+        """
         mu = self.plan(state)
         m = self.cfg.n_execute
-        actions = torch.maximum(torch.minimum(mu[:m], self.qd_max), -self.qd_max).clone()
+        actions = self._clip(mu[:m]).clone()
+        if self.cfg.project_executed and self._viol is not None:
+            y, _ = safety_projection(
+                actions,
+                torch.zeros_like(actions),
+                self._viol,
+                max_enum=self.cfg.shaping.qp_max_enum,
+            )
+            actions = self._clip(y)
         self.shift(m)
         return actions

@@ -209,3 +209,17 @@ def test_planner_module_in_a_torchrl_rollout():
     assert torch.isfinite(a).all() and (a.abs() <= env.robot.qd_max.float() + 1e-6).all()
     assert td.get(keys.nxt(keys.TRUNCATED))[-1].item()
     env.close()
+
+
+def test_every_particle_and_the_executed_action_respect_the_safety_cone(robot32):
+    mppi, state, _ = _reach_problem(robot32)
+    forces = torch.zeros(22)
+    forces[[2, 9, 14]] = [30.0, 18.0, 5.0]  # two above F_safe, one only active
+    state.set(keys.TACTILE, forces)
+    A = robot32.normal_jacobians(state.get(keys.Q))[[2, 9]]
+    for _ in range(6):
+        u, info = mppi.sample(state)
+        assert info["n_violating"] == 2
+        assert ((u @ A.T) >= -1e-4).all()  # particles, special ones included
+        a = mppi.step(state)
+        assert ((a @ A.T) >= -1e-4).all()  # the executed action
