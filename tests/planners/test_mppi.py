@@ -214,7 +214,7 @@ def test_planner_module_in_a_torchrl_rollout():
 def test_every_particle_and_the_executed_action_respect_the_safety_cone(robot32):
     mppi, state, _ = _reach_problem(robot32)
     forces = torch.zeros(22)
-    forces[[2, 9, 14]] = [30.0, 18.0, 5.0]  # two above F_safe, one only active
+    forces[[2, 9, 14]] = torch.tensor([30.0, 18.0, 5.0])  # two above F_safe, one active
     state.set(keys.TACTILE, forces)
     A = robot32.normal_jacobians(state.get(keys.Q))[[2, 9]]
     for _ in range(6):
