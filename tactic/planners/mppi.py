@@ -194,10 +194,7 @@ class MPPI:
             viol = (forces > sh.f_min) & (forces >= sh.f_safe)
             if bool(viol.any()):
                 self._viol = jn[viol]
-                y, modified = safety_projection(
-                    u - self.mu, self.mu, self._viol, max_enum=sh.qp_max_enum
-                )
-                u = self._clip(self.mu + y)
+                u, modified = self._project(u, self.mu)
                 info.update(n_violating=int(viol.sum()), qp_modified=int(modified.sum()))
         return u, info
 
@@ -252,6 +249,20 @@ class MPPI:
     def _clip(self, u: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
 
+    def _project(self, u: torch.Tensor, mu: torch.Tensor, sweeps: int = 4):
+        """Safety QP, then velocity limits; a few alternating sweeps for the samples the
+        clipping pushed back out of the cone (both sets are convex, so this converges to a
+        point of their intersection). Returns actions and the (...) modified mask."""
+        k = self.cfg.shaping.qp_max_enum
+        y, modified = safety_projection(u - mu, mu, self._viol, max_enum=k)
+        u = self._clip(mu + y)
+        for _ in range(sweeps):
+            if bool(((u @ self._viol.mT) >= -1e-6).all()):
+                break
+            y, _ = safety_projection(u - mu, mu, self._viol, max_enum=k)
+            u = self._clip(mu + y)
+        return u, modified
+
     def step(self, state: TensorDictBase) -> torch.Tensor:
         """Plan, return the first ``n_execute`` actions (m, n), warm-start for next call.
 
@@ -263,12 +274,6 @@ class MPPI:
         m = self.cfg.n_execute
         actions = self._clip(mu[:m]).clone()
         if self.cfg.project_executed and self._viol is not None:
-            y, _ = safety_projection(
-                actions,
-                torch.zeros_like(actions),
-                self._viol,
-                max_enum=self.cfg.shaping.qp_max_enum,
-            )
-            actions = self._clip(y)
+            actions, _ = self._project(actions, torch.zeros_like(actions))
         self.shift(m)
         return actions
