@@ -15,10 +15,13 @@ import sys
 
 # verb -> (module, one-line help)
 VERBS = {
+    "demo": ("tactic.cli.demo", "run the full TACTIC controller in the Maze (shipped checkpoints)"),
     "fit": ("tactic.cli.fit", "train a model with LightningCLI (fit/validate/test/predict)"),
     "render": ("tactic.cli.render", "render one observation panel of a task"),
     "eval": ("tactic.cli.eval", "closed-loop evaluation of named controllers (SR, TTC, FV, jerk)"),
     "bench": ("tactic.cli.bench", "timing benchmarks (JSON on stdout)"),
+    "collect": ("tactic.cli.collect", "record an offline dataset (expert + random-play episodes)"),
+    "data": ("tactic.cli.data", "inspect datasets: info, stats, RRT free-vs-contact statistics"),
 }
 
 

@@ -10,7 +10,8 @@ Layout distribution (per seed, all in the robot base frame, metres / radians):
 - Goal: a configuration ``q_goal = q_goal_nominal + U(-goal_spread, goal_spread)`` per joint
   that reaches over the field; the target pose is its forward kinematics (so it is always
   reachable and an IK solution is known). Poles that would cut deep into the arm at
-  ``q_goal`` are pushed sideways until the penetration is below ``goal_clearance``.
+  ``q_goal`` are pushed sideways until the penetration is below ``goal_clearance``, and
+  poles touching the arm at ``q_start`` until it starts free of contact.
 - Start: ``q_start = q_start_nominal + U(-start_spread, start_spread)`` with the hand on the
   near side of the field.
 - Dynamic variant: the four poles nearest the field centre translate along y with a
@@ -244,21 +245,24 @@ class MazeEnv(EnvBase):
         q_start, q_goal = np.clip(q_start, lo, hi), np.clip(q_goal, lo, hi)
         bases = np.column_stack([xy, np.zeros(n)])
         bases[dropped] = self._parking(np.flatnonzero(dropped))
-        # clear the goal configuration: push poles that cut deep into the arm sideways
-        self._place_poles(bases)
-        self._set_arm(q_goal)
-        for _ in range(20):
-            worst = {}
-            for i, pen, normal in self._robot_pole_penetrations():
-                if pen > cfg.goal_clearance and pen > worst.get(i, (0, None))[0]:
-                    worst[i] = (pen, normal)
-            if not worst:
+        # clear the start (fully) and the goal (up to goal_clearance) configurations: push
+        # poles that cut into the arm sideways, alternating until both hold
+        limits = ((q_start, 0.0), (q_goal, cfg.goal_clearance))
+        for _ in range(30):
+            moved = False
+            for q, clearance in limits:
+                self._place_poles(bases)
+                self._set_arm(q)
+                worst: dict[int, tuple[float, np.ndarray]] = {}
+                for i, pen, normal in self._robot_pole_penetrations():
+                    if pen > clearance and pen > worst.get(i, (0.0, None))[0]:
+                        worst[i] = (pen, normal)
+                for i, (pen, normal) in worst.items():
+                    d = normal[:2] / max(np.linalg.norm(normal[:2]), 1e-9)
+                    bases[i, :2] += d * (pen - 0.5 * clearance + 0.002)
+                    moved = True
+            if not moved:
                 break
-            for i, (pen, normal) in worst.items():
-                d = normal[:2] / max(np.linalg.norm(normal[:2]), 1e-9)
-                bases[i, :2] += d * (pen - 0.5 * cfg.goal_clearance)
-            self._place_poles(bases)
-            mujoco.mj_forward(self.model, self.data)
         return {"poles": bases, "q_start": q_start, "q_goal": q_goal, "dropped": dropped}
 
     def _parking(self, idx: np.ndarray) -> np.ndarray:

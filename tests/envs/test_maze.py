@@ -175,3 +175,12 @@ def test_goal_observation(env):
     assert np.array_equal(env.data.qpos, qpos)  # state restored
     td.set(keys.ACTION, torch.zeros(7))
     env.step(td)  # and the episode goes on
+
+
+def test_start_configuration_is_contact_free(blind_env):
+    for seed in range(15):
+        blind_env.set_seed(seed)
+        blind_env.reset()
+        blind_env._set_arm(blind_env.layout["q_start"])
+        pens = [pen for _, pen, _ in blind_env._robot_pole_penetrations()]
+        assert max(pens, default=-1.0) <= 1e-4, seed

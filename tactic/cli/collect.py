@@ -1,0 +1,79 @@
+"""``tactic collect``: record an offline dataset of expert and random-play episodes.
+
+    tactic collect --task maze --preset ci --out data/maze_ci
+    tactic collect --task maze --preset small --workers 2 --out data/maze_small
+    tactic collect --task maze --expert 125 --random 125 --preset paper --out data/maze
+
+Presets (``--preset``): ``ci`` 2 + 2 short episodes at 32 x 32; ``small`` 20 + 20 episodes of
+up to 15 s at 64 x 64 (a CPU collects it well under an hour); ``paper`` 125 + 125 of up to
+30 s. ``--expert`` / ``--random`` override the preset's counts. Resumable: rerun the same
+command and completed episodes are skipped (a crashed episode is redone); increasing the
+counts extends the dataset. See :mod:`tactic.data.collect`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+
+log = logging.getLogger(__name__)
+
+
+def main(argv: list[str] | None = None) -> int:
+    # the rendering backend must be chosen before mujoco is imported (workers inherit it)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from tactic.data.collect import PRESETS
+
+    p = argparse.ArgumentParser(
+        prog="tactic collect",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--task", default="maze")
+    p.add_argument("--preset", default="small", choices=sorted(PRESETS))
+    p.add_argument("--expert", type=int, default=None, help="expert episodes (preset's if unset)")
+    p.add_argument("--random", type=int, default=None, help="random-play episodes")
+    p.add_argument("--out", required=True, help="dataset directory")
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--seed", type=int, default=0, help="base seed of all episodes")
+    p.add_argument("--expert-driver", default=None, choices=["track", "tactic-k"],
+                   help="expert: the planner's path tracked (track) or TACTIC-K")  # fmt: skip
+    p.add_argument("--image-size", type=int, default=None, help="square image size, px")
+    p.add_argument("--no-images", action="store_true", help="record low-dimensional keys only")
+    p.add_argument("--expert-seconds", type=float, default=None)
+    p.add_argument("--random-seconds", type=float, default=None)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+
+    from tactic.data.collect import collect, preset
+    from tactic.data.report import format_info
+    from tactic.data.storage import DatasetError, EpisodeStore
+    from tactic.envs import ENVS
+
+    if args.task not in ENVS:
+        p.error(f"unknown task {args.task!r}; known tasks: {sorted(ENVS)}")
+    over = {"task": args.task, "seed": args.seed}
+    for name, value in (
+        ("n_expert", args.expert),
+        ("n_random", args.random),
+        ("expert", args.expert_driver),
+        ("image_size", args.image_size),
+        ("expert_seconds", args.expert_seconds),
+        ("random_seconds", args.random_seconds),
+    ):
+        if value is not None:
+            over[name] = value
+    if args.no_images:
+        over["images"] = False
+    cfg = preset(args.preset, **over)
+    try:
+        report = collect(args.out, cfg, workers=args.workers, progress=not args.no_progress)
+    except DatasetError as e:
+        log.error("%s", e)
+        return 1
+    brief = {k: v for k, v in report.items() if k != "stats"}
+    log.info("collection report: %s", json.dumps(brief))
+    print(format_info(EpisodeStore(args.out)))
+    return 1 if report["failed"] else 0
