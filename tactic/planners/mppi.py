@@ -249,19 +249,19 @@ class MPPI:
     def _clip(self, u: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
 
-    def _project(self, u: torch.Tensor, mu: torch.Tensor, sweeps: int = 4):
-        """Safety QP, then velocity limits; a few alternating sweeps for the samples the
-        clipping pushed back out of the cone (both sets are convex, so this converges to a
-        point of their intersection). Returns actions and the (...) modified mask."""
-        k = self.cfg.shaping.qp_max_enum
-        y, modified = safety_projection(u - mu, mu, self._viol, max_enum=k)
-        u = self._clip(mu + y)
-        for _ in range(sweeps):
-            if bool(((u @ self._viol.mT) >= -1e-6).all()):
-                break
-            y, _ = safety_projection(u - mu, mu, self._viol, max_enum=k)
-            u = self._clip(mu + y)
-        return u, modified
+    def _project(self, u: torch.Tensor, mu: torch.Tensor):
+        """Safety QP, then back inside the velocity limits by uniform scaling.
+
+        The cone ``A u >= 0`` is closed under positive scaling, so shrinking a projected
+        action until it fits the (symmetric) velocity box keeps it in the cone; clipping
+        per joint would not. Returns actions and the (...) modified mask.
+        """
+        y, modified = safety_projection(
+            u - mu, mu, self._viol, max_enum=self.cfg.shaping.qp_max_enum
+        )
+        x = mu + y
+        scale = (self.qd_max / x.abs().clamp(min=1e-12)).amin(-1, keepdim=True).clamp(max=1.0)
+        return x * scale, modified
 
     def step(self, state: TensorDictBase) -> torch.Tensor:
         """Plan, return the first ``n_execute`` actions (m, n), warm-start for next call.
