@@ -126,11 +126,11 @@ def _load_self_collision(dtype, device):
 
 CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 DEFAULT_CKPT = {
-    "world_model": "maze_world_model_cpu.ckpt",
-    "world_model_notac": "maze_world_model_notac.ckpt",
-    "world_model_notacnomask": "maze_world_model_notacnomask.ckpt",
-    "draft": "maze_draft_cpu.ckpt",
-    "value": "maze_value_iql.ckpt",
+    "world_model": "world_model_cpu.ckpt",
+    "world_model_notac": "world_model_notac.ckpt",
+    "world_model_notacnomask": "world_model_notacnomask.ckpt",
+    "draft": "draft_cpu.ckpt",
+    "value": "value_iql.ckpt",
 }
 
 

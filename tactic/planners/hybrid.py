@@ -10,8 +10,8 @@ Two-fidelity planning (paper Appendix D2): the draft predictor rolls out all N p
 the planner computes their costs, then :meth:`HybridRollout.rescore` re-rolls the top-M
 (lowest draft cost) with the full predictor and replaces their costs. A safeguard compares
 the draft's one-step prediction of the executed action with the next encoded observation;
-when ``||z_draft_{t+1} - z_{t+1}|| > tau_draft`` the full model scores every particle for
-the next ``T_full`` steps.
+when ``||z_draft_{t+1} - z_{t+1}|| / ||z_{t+1}|| > tau_draft`` the full model scores every
+particle for the next ``T_full`` steps (relative, because the latent scale is learned).
 
 Variants: ``use_kinematics=False`` is TACTIC-L (latent only: joint quantities come from the
 joint-state decoder, there is no end-effector tracking term); ``use_latent=False`` is F_k
@@ -58,10 +58,12 @@ class HybridConfig:
     use_kinematics: bool = True  # F_k (False: TACTIC-L)
     two_fidelity: bool = True  # draft for all particles, full model for the top-M
     top_m: int = 10  # M
-    tau_draft: float = 0.1  # tau_draft, one-step draft error threshold
+    # tau_draft, threshold on the one-step draft error relative to ||z_{t+1}|| (the latent
+    # scale is learned, so an absolute 0.1 would mean different things per model)
+    tau_draft: float = 0.1
     t_full: int = 4  # T_full, steps scored by the full model after a large draft error
     contact_prob: float = 0.5  # decoded probability above which a taxel is in contact
-    w_goal: float = 1.0  # w_goal
+    w_goal: float = 10.0  # w_goal, on the per-dimension mean of ||z_hat - z_g||^2
     lambda_v: float = 0.1  # lambda_V, terminal value weight
 
 
@@ -117,7 +119,7 @@ class HybridRollout:
         z = self.world.encode(obs.unsqueeze(0))[0].to(self.robot.q_min)
         self.timings["encode_ms"] = (time.perf_counter() - t0) * 1e3
         if self._draft_next is not None:
-            err = float((self._draft_next - z).norm())
+            err = float((self._draft_next - z).norm() / z.norm().clamp(min=1e-9))
             self.last_draft_error = err
             if err > self.cfg.tau_draft:
                 if self.full_steps_left == 0:
@@ -270,9 +272,10 @@ class HybridCost:
                 self.cfg.contact_prob,
             )
         if R_Z_GOAL in rollout.keys():
+            # mean over latent dimensions: the scale of ||z - z_g||^2 grows with d_z
             out["goal"] = self.cfg.w_goal * (
                 rollout.get(R_LATENT) - rollout.get(R_Z_GOAL)
-            ).square().sum(-1)
+            ).square().mean(-1)
         return out
 
     def __call__(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:

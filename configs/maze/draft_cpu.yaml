@@ -1,0 +1,44 @@
+# F_l^draft for the CPU world model: a two-layer MLP predictor sharing the (frozen) encoders and
+# action embedding of a trained world model, trained by teacher forcing to imitate its predictor.
+#   tactic fit --config configs/maze/draft_cpu.yaml \
+#     --model.init_args.teacher runs/world_model_cpu/version_0/checkpoints/last.ckpt
+# The draft checkpoint embeds the full model, so it alone serves both fidelities.
+seed_everything: 0
+trainer:
+  max_epochs: 4
+  accelerator: cpu
+  devices: 1
+  log_every_n_steps: 10
+  logger:
+    - class_path: lightning.pytorch.loggers.CSVLogger
+      init_args:
+        save_dir: runs
+        name: draft_cpu
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:                # the latest epoch, and last.ckpt
+        save_top_k: 1
+        save_last: true
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:                # the best epoch on held-out episodes
+        monitor: val/loss
+        filename: best-{epoch}-{step}
+        save_top_k: 1
+model:
+  class_path: tactic.models.DraftWorldModel
+  init_args:
+    teacher: checkpoints/world_model_cpu.ckpt
+    hidden: 256               # width not given by the paper; 256 keeps N = 100 rollouts cheap
+    gt_weight: 0.0            # paper: pure imitation of the full model
+    lr: 0.001
+data:
+  class_path: tactic.data.datamodule.EpisodeDataModule
+  init_args:
+    root: data/maze_small     # a `tactic collect` output folder
+    context: 3                # L, linked into the model
+    horizon: 8                # H, linked into the model
+    batch_size: 32            # B
+    val_fraction: 0.1         # held-out episodes of each kind
+    stride: 4
+    num_workers: 0
+    seed: 0

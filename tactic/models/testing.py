@@ -1,0 +1,171 @@
+"""Synthetic data and tiny checkpoints for tests, docs and benchmarks (no simulator needed).
+
+:class:`SyntheticWindowDataModule` serves the batch format of the real Maze DataModule: a
+TensorDict with batch size (B, T), T = L + H, holding ``keys.RGB`` uint8 (B, T, H, W, 3),
+``keys.DEPTH`` (B, T, H, W) m, ``keys.PROXIMITY`` (B, T, H, W) in [0, 1], ``keys.TACTILE``
+(B, T, 22) N, ``keys.Q``/``keys.QD`` (B, T, 7) and ``keys.ACTION`` (B, T, 7) rad/s, the action at
+index t executed after observation t. It exposes ``stats`` and ``image_size`` like the real one.
+
+The toy world is a deterministic function of the joints, so it is learnable: q integrates
+the actions; the images show a blob whose position and colour follow q; taxel k is pressed
+when joint k mod 7 passes a threshold.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning.pytorch as pl
+import torch
+from tensordict import TensorDict
+from torch.utils.data import DataLoader, Dataset
+
+from tactic import keys
+
+DT = 0.1  # s, a coarser step than the real 40 Hz so that windows change visibly
+
+
+def synthetic_batch(
+    batch: int = 4, steps: int = 11, image_size: int = 16, seed: int = 0, dt: float = DT
+) -> TensorDict:
+    """A (batch, steps) TensorDict of toy episodes in the world-model batch format."""
+    g = torch.Generator().manual_seed(seed)
+    n, S = keys.N_DOF, image_size
+    q0 = torch.rand(batch, 1, n, generator=g) * 2 - 1  # rad
+    # smooth actions: a per-window drift plus small noise, rad/s
+    a = 1.5 * torch.randn(batch, 1, n, generator=g) + 0.3 * torch.randn(
+        batch, steps, n, generator=g
+    )
+    q = q0 + dt * torch.cat([torch.zeros(batch, 1, n), torch.cumsum(a[:, :-1], 1)], dim=1)
+    qd = torch.cat([torch.zeros(batch, 1, n), a[:, :-1]], dim=1)  # velocity reached after a_{t-1}
+    # images: a Gaussian blob at (u, v) = f(q0, q1), colour from q2
+    u = (torch.tanh(q[..., 0]) * 0.35 + 0.5) * (S - 1)
+    v = (torch.tanh(q[..., 1]) * 0.35 + 0.5) * (S - 1)
+    r = torch.arange(S, dtype=torch.float32)
+    yy, xx = torch.meshgrid(r, r, indexing="ij")
+    d2 = (xx - u[..., None, None]) ** 2 + (yy - v[..., None, None]) ** 2
+    blob = torch.exp(-d2 / (0.02 * S * S))  # (B, T, S, S)
+    s2 = torch.sigmoid(q[..., 2])
+    col = torch.stack([s2, 1 - s2, torch.full_like(s2, 0.5)], -1)
+    rgb = (255 * blob[..., None] * col[..., None, None, :]).round().clamp(0, 255).to(torch.uint8)
+    depth = 1.8 - 0.4 * blob  # m
+    # taxel k pressed when joint k mod 7 (sign alternating) passes 0.3 rad; 10 N per 0.1 rad
+    idx = torch.arange(keys.N_TAXELS) % n
+    sign = 1.0 - 2.0 * (torch.arange(keys.N_TAXELS) % 2)
+    force = (100.0 * (sign * q[..., idx] - 0.3)).clamp_min(0.0)  # (B, T, 22) N
+    near = (force.amax(-1) > 0).float()  # the mask lights the blob when any taxel is pressed
+    mask = (blob * (0.3 + 0.7 * near[..., None, None])).clamp(0, 1)
+    return TensorDict(
+        {
+            keys.RGB: rgb, keys.DEPTH: depth, keys.PROXIMITY: mask, keys.TACTILE: force,
+            keys.Q: q, keys.QD: qd, keys.ACTION: a,
+        },
+        batch_size=[batch, steps],
+    )  # fmt: skip
+
+
+def window_stats(td: TensorDict) -> dict:
+    """Mean/std of action, q, qd and tactile over all steps: {name: {"mean", "std"}} (tensors)."""
+    out = {}
+    for name, key in (("action", keys.ACTION), ("q", keys.Q), ("qd", keys.QD),
+                      ("tactile", keys.TACTILE)):  # fmt: skip
+        x = td.get(key).reshape(-1, td.get(key).shape[-1])
+        out[name] = {"mean": x.mean(0), "std": x.std(0)}
+    return out
+
+
+class _Windows(Dataset):
+    def __init__(self, td: TensorDict) -> None:
+        self.td = td
+
+    def __len__(self) -> int:
+        return self.td.batch_size[0]
+
+    def __getitem__(self, i: int) -> TensorDict:
+        return self.td[i]
+
+    def __getitems__(self, idx: list[int]) -> TensorDict:  # batched fetch: one indexing op
+        return self.td[torch.as_tensor(idx)]
+
+
+def _identity(x):
+    return x
+
+
+class SyntheticWindowDataModule(pl.LightningDataModule):
+    """Toy windows in the world-model batch format, with ``stats`` and ``image_size``.
+
+    Args:
+        n_train, n_val: windows per split (validation windows come from other seeds).
+        batch_size: windows per batch.
+        context, horizon: L and H; windows hold T = L + H steps.
+        image_size: square images, px.
+        seed: generator seed.
+    """
+
+    def __init__(
+        self,
+        n_train: int = 64,
+        n_val: int = 16,
+        batch_size: int = 8,
+        context: int = 3,  # L
+        horizon: int = 8,  # H
+        image_size: int = 16,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.batch_size, self.context, self.horizon = batch_size, context, horizon
+        self.n_taxels = keys.N_TAXELS
+        T = context + horizon
+        self.train_td = synthetic_batch(n_train, T, image_size, seed)
+        self.val_td = synthetic_batch(n_val, T, image_size, seed + 10_000)
+        self.stats = window_stats(self.train_td)
+        self.image_size = (image_size, image_size)
+
+    def train_dataloader(self) -> DataLoader:
+        g = torch.Generator().manual_seed(0)
+        return DataLoader(_Windows(self.train_td), batch_size=self.batch_size, shuffle=True,
+                          collate_fn=_identity, generator=g)  # fmt: skip
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(_Windows(self.val_td), batch_size=self.batch_size, collate_fn=_identity)
+
+
+def write_tiny_dinov3(
+    path: str | Path, hidden: int = 32, layers: int = 2, registers: int = 2
+) -> Path:
+    """Write a randomly initialised DINOv3 ViT (patch 16) in Hugging Face format to ``path``.
+
+    Same files as ``facebook/dinov3-vits16-pretrain-lvd1689m`` (config.json, model.safetensors),
+    so it exercises the same loading code as the real weights.
+    """
+    from tactic.models.encoders import _import_transformers
+
+    tf = _import_transformers()
+    torch.manual_seed(0)
+    cfg = tf.DINOv3ViTConfig(
+        hidden_size=hidden, num_hidden_layers=layers, num_attention_heads=2,
+        intermediate_size=2 * hidden, patch_size=16, num_register_tokens=registers,
+    )  # fmt: skip
+    tf.utils.logging.disable_progress_bar()
+    tf.DINOv3ViTModel(cfg).save_pretrained(str(path))
+    return Path(path)
+
+
+def quiet_trainer(**kw) -> pl.Trainer:
+    """A CPU Trainer without logger, checkpoints, progress bar or summary (tests, benchmarks)."""
+    return pl.Trainer(
+        accelerator="cpu", logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, **kw,
+    )  # fmt: skip
+
+
+def tiny_world_model(dm: SyntheticWindowDataModule, **overrides):
+    """A :attr:`WorldModel.TINY` model with the DataModule's statistics and image size."""
+    from tactic.models.world_model import WorldModel
+
+    st = dm.stats
+    return WorldModel(
+        **{**WorldModel.TINY, **overrides}, image_size=dm.image_size,
+        action_mean=st["action"]["mean"], action_std=st["action"]["std"], qd_std=st["qd"]["std"],
+    )  # fmt: skip
