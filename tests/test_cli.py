@@ -102,3 +102,11 @@ def test_eval_end_to_end(tmp_path, capsys):
     (out / "episodes" / "tactic-k" / "2.npz").unlink()
     assert main(args[:-1]) == 0
     assert not (out / "episodes" / "tactic-k" / "2.npz").exists()
+
+
+def test_demo_runs_the_full_controller_on_shipped_checkpoints(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--episodes", "1", "--max-steps", "15", "--out", str(out)]) == 0
+    assert "| tactic | 1 |" in capsys.readouterr().out
+    assert (out / "results.json").exists()
+    assert (out / "tactic_seed1000.mp4").stat().st_size > 1000

@@ -81,7 +81,16 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append(json.loads(done.read_text()))
                     progress.advance(task)
                     continue
-                tr = run_episode(env, ctrl, seed)
+                # image-based controllers record the first episode's frames as they run
+                record = args.video and i == 0 and spec.uses_images
+                tr = run_episode(env, ctrl, seed, record_frames=record)
+                if record and tr.frames:
+                    write_video(
+                        tr.frames,
+                        tr.arrays()["forces"],
+                        env.cfg.f_safe,
+                        out / f"{name}_seed{seed}.mp4",
+                    )
                 row = {"controller": name, **episode_record(tr, env.cfg.control_dt, env.cfg.f_safe)}
                 write_json(done, row)
                 save_trace(tr, ep_dir / f"{seed}.npz")
@@ -96,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(row)
                 progress.advance(task)
             env.close()
-            if args.video:
+            if args.video and not spec.uses_images:
                 venv = make(args.task, seed=seeds[0], images=True, image_size=128, **overrides)
                 tr = run_episode(venv, ctrl, seeds[0], record_frames=True)
                 write_video(
