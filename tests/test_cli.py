@@ -110,3 +110,31 @@ def test_demo_runs_the_full_controller_on_shipped_checkpoints(tmp_path, capsys):
     assert "| tactic | 1 |" in capsys.readouterr().out
     assert (out / "results.json").exists()
     assert (out / "tactic_seed1000.mp4").stat().st_size > 1000
+
+
+def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
+    out = tmp_path / "suite"
+    assert (
+        main(
+            [
+                "eval",
+                "--suite",
+                "maze-ablations",
+                "--episodes",
+                "1",
+                "--max-steps",
+                "3",
+                "--seed",
+                "5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    report = (out / "report.md").read_text()
+    assert report.count("\n## ") == 5
+    for name in ("tactic-l", "tactic-k", "tactic-nocasa", "tactic-noqp", "tactic-novalue"):
+        assert f"| {name} | 1 |" in report
+    # ablation world models are not shipped yet: named as missing, not silently dropped
+    assert "tactic-notac not run" in report and "tactic-notacnomask not run" in report

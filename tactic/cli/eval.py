@@ -2,6 +2,7 @@
 
     tactic eval --task maze --controller tactic-k --episodes 20 --seed 0 --out runs/x
     tactic eval --controller tactic-k tactic-k-nocasa --episodes 20 --out runs/ablate
+    tactic eval --suite maze-ablations --episodes 30 --out runs/suite   # paper's study
 
 Writes to ``--out``: ``results.json`` (summary per controller), ``episodes.csv`` (one row
 per episode), ``episodes/<controller>/<seed>.json`` (resumable: finished episodes are not
@@ -34,6 +35,13 @@ def main(argv: list[str] | None = None) -> int:
         default=["tactic-k"],
         help=f"one or more of {sorted(CONTROLLERS)}",
     )
+    p.add_argument(
+        "--suite",
+        choices=sorted(SUITES),
+        default=None,
+        help="run every variant of a study (overrides --controller) and write report.md "
+        "with one table per paper table",
+    )
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed..seed+n-1")
     p.add_argument("--out", default="runs/eval")
@@ -56,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.suite:
+        args.controller = list(dict.fromkeys(n for _, names in SUITES[args.suite] for n in names))
     for name in args.controller:
         if name not in CONTROLLERS:
             p.error(f"unknown controller {name!r}; known: {sorted(CONTROLLERS)}")
@@ -63,16 +73,23 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     overrides = {"max_steps": args.max_steps} if args.max_steps else {}
     seeds = list(range(args.seed, args.seed + args.episodes))
-    summary, all_rows = {}, []
+    summary, all_rows, missing = {}, [], {}
     with Progress() as progress:
         for name in args.controller:
             spec = CONTROLLERS[name]
             ep_dir = out / "episodes" / name
             ep_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                ctrl = make_controller(
+                    name, world_model=args.world_model, draft=args.draft, value=args.value
+                )
+            except FileNotFoundError as e:
+                if not args.suite:
+                    raise
+                log.error("%s skipped: %s", name, e)
+                missing[name] = str(e)
+                continue
             env = make(args.task, seed=args.seed, images=spec.uses_images, **overrides)
-            ctrl = make_controller(
-                name, world_model=args.world_model, draft=args.draft, value=args.value
-            )
             task = progress.add_task(f"{name}", total=len(seeds))
             rows = []
             for i, seed in enumerate(seeds):
@@ -128,4 +145,42 @@ def main(argv: list[str] | None = None) -> int:
         },
     )
     print(markdown_table(summary))
+    if args.suite:
+        report = suite_report(args.suite, summary, missing, argv)
+        (out / "report.md").write_text(report)
+        print(f"\nsuite report: {out / 'report.md'}")
     return 0
+
+
+# paper tables of the simulation study -> the controllers compared in each
+SUITES = {
+    "maze-ablations": [
+        (
+            "Contact-centric representation (paper: NoTacNoMask / NoTac / TACTIC)",
+            ["tactic-notacnomask", "tactic-notac", "tactic"],
+        ),
+        ("Contact-aware sampling (paper: NoCaSa / TACTIC)", ["tactic-nocasa", "tactic"]),
+        (
+            "Latent / kinematic / hybrid rollouts (paper: TACTIC-L / TACTIC-K / TACTIC)",
+            ["tactic-l", "tactic-k", "tactic"],
+        ),
+        ("Safety QP (paper: contact-aware vs contact-aware + QP)", ["tactic-noqp", "tactic"]),
+        ("Terminal value (paper: without / with the value function)", ["tactic-novalue", "tactic"]),
+    ],
+}
+
+
+def suite_report(suite: str, summary: dict, missing: dict, argv) -> str:
+    from tactic.eval.report import markdown_table
+
+    lines = [f"# {suite}", "", "Command: `tactic eval " + " ".join(argv or []) + "`", ""]
+    for title, names in SUITES[suite]:
+        lines += [f"## {title}", ""]
+        have = {n: summary[n] for n in names if n in summary}
+        if have:
+            lines += [markdown_table(have), ""]
+        for n in names:
+            if n in missing:
+                lines += [f"- **{n} not run**: {missing[n]}"]
+        lines.append("")
+    return "\n".join(lines)
