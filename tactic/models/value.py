@@ -22,6 +22,8 @@ import lightning.pytorch as pl
 import torch
 from torch import nn
 
+VALUE_FORMAT = 1  # bump when a change makes old value checkpoints unloadable
+
 # transition batch keys
 Z, ACTION, Z_NEXT, Z_GOAL, REWARD, DONE = "z", "action", "z_next", "z_goal", "reward", "done"
 
@@ -91,6 +93,35 @@ class GoalConditionedIQL(pl.LightningModule):
         self.v_target = copy.deepcopy(self.v).requires_grad_(False)
         self.actor = mlp(d, action_dim, hidden, dropout)
         self.automatic_optimization = False
+
+    # ---------------------------------------------------------------- checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["tactic_value_format"] = VALUE_FORMAT
+
+    @classmethod
+    def load(cls, path, latent_dim: int | None = None, map_location="cpu") -> GoalConditionedIQL:
+        """Load a value checkpoint (weights-only) in eval mode, checking format and latent size.
+
+        Raises:
+            ValueError: for another checkpoint format, or a latent size that does not match
+                the world model it will score (``latent_dim``).
+        """
+        ckpt = torch.load(str(path), map_location=map_location, weights_only=True)
+        fmt = ckpt.get("tactic_value_format")
+        if fmt != VALUE_FORMAT:
+            raise ValueError(
+                f"{path}: value checkpoint format {fmt}, this code reads "
+                f"{VALUE_FORMAT}; retrain with configs/maze/value_iql.yaml"
+            )
+        hp = ckpt["hyper_parameters"]
+        if latent_dim is not None and hp["latent_dim"] != latent_dim:
+            raise ValueError(
+                f"{path}: value trained on latents of size {hp['latent_dim']}, "
+                f"the world model produces {latent_dim}"
+            )
+        model = cls(**{k: v for k, v in hp.items() if not k.startswith("_")})
+        model.load_state_dict(ckpt["state_dict"])
+        return model.eval()
 
     # ---------------------------------------------------------------- inference
     def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:

@@ -180,9 +180,7 @@ def _hybrid(
     terminal = None
     value_path = _checkpoint(value, "value", required=False) if use_value else None
     if value_path is not None:
-        iql = GoalConditionedIQL.load_from_checkpoint(
-            value_path, map_location=device, weights_only=True
-        ).eval()
+        iql = GoalConditionedIQL.load(value_path, latent_dim=world.latent_dim, map_location=device)
         terminal = value_terminal(iql, hcfg.lambda_v)
     coll = _load_self_collision(torch.float32, device) if self_collision else None
     model = HybridRollout(robot, world, draft_model, hcfg, dt=mcfg.dt, f_min=mcfg.shaping.f_min)

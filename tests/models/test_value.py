@@ -109,3 +109,22 @@ def test_lightning_training_step_runs(tmp_path):
         default_root_dir=tmp_path,
     ).fit(m, loader, loader)
     assert any(not torch.equal(a, b) for a, b in zip(before, m.v_target.parameters(), strict=True))
+
+
+def test_checkpoint_format_and_latent_size_are_checked(tmp_path):
+    m = GoalConditionedIQL(latent_dim=4, hidden=8)
+    ck = {
+        "state_dict": m.state_dict(),
+        "hyper_parameters": dict(m.hparams),
+        "tactic_value_format": 1,
+    }
+    torch.save(ck, tmp_path / "v.ckpt")
+    back = GoalConditionedIQL.load(tmp_path / "v.ckpt", latent_dim=4)
+    z = torch.randn(3, 4)
+    assert torch.allclose(back.value(z, z), m.eval().value(z, z))
+    with pytest.raises(ValueError, match="latents of size 4"):
+        GoalConditionedIQL.load(tmp_path / "v.ckpt", latent_dim=8)
+    ck["tactic_value_format"] = 0
+    torch.save(ck, tmp_path / "old.ckpt")
+    with pytest.raises(ValueError, match="format"):
+        GoalConditionedIQL.load(tmp_path / "old.ckpt")
