@@ -134,7 +134,14 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
     )
     report = (out / "report.md").read_text()
     assert report.count("\n## ") == 5
-    for name in ("tactic-l", "tactic-k", "tactic-nocasa", "tactic-noqp", "tactic-novalue"):
+    for name in (
+        "tactic-l",
+        "tactic-k",
+        "tactic-nocasa",
+        "tactic-noqp",
+        "tactic-novalue",
+        "tactic-notac",
+        "tactic-notacnomask",
+    ):
         assert f"| {name} | 1 |" in report
-    # ablation world models are not shipped yet: named as missing, not silently dropped
-    assert "tactic-notac not run" in report and "tactic-notacnomask not run" in report
+    assert "not run" not in report

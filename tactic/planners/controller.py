@@ -178,7 +178,10 @@ def _hybrid(
         draft_model = DraftWorldModel.load(draft_path, map_location=device)
         world = draft_model.full  # the draft was distilled from (and carries) this model
     terminal = None
-    value_path = _checkpoint(value, "value", required=False) if use_value else None
+    # the shipped value scores the full model's latents; ablation models have their own
+    # latent size, so they get no value term unless one trained on them is passed
+    own_value = value is not None or world_variant == "world_model"
+    value_path = _checkpoint(value, "value", required=False) if use_value and own_value else None
     if value_path is not None:
         iql = GoalConditionedIQL.load(value_path, latent_dim=world.latent_dim, map_location=device)
         terminal = value_terminal(iql, hcfg.lambda_v)
