@@ -56,7 +56,65 @@ class Camera:
         return T
 
     def render(self, data: mujoco.MjData, rgb: bool = True) -> dict[str, np.ndarray]:
-        """Render the current state (``data`` must have had ``mj_forward``/``mj_step``)."""
+        """Render the current state (``data`` must have had ``mj_forward``/``mj_step``).
+
+        Two rasterisations instead of three: MuJoCo draws depth in segmentation mode anyway,
+        so one segmentation-mode pass is read back for both the id colours and the depth
+        buffer (:meth:`render_reference` is the three-pass path through ``mujoco.Renderer``'s
+        public API; the tests check both agree exactly).
+        """
+        r = self._renderer
+        ctx = getattr(r, "_mjr_context", None)
+        if ctx is None or not hasattr(r, "_scene") or not hasattr(r, "_rect"):
+            return self.render_reference(data, rgb)  # a mujoco without these internals
+        out = {}
+        if rgb:
+            r.update_scene(data, camera=self.camera, scene_option=self._opt)
+            out["rgb"] = r.render().copy()
+        else:
+            r.update_scene(data, camera=self.camera, scene_option=self._opt)
+        scene, rect = r._scene, r._rect
+        flags = scene.flags.copy()
+        scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        if getattr(r, "_gl_context", None):
+            r._gl_context.make_current()
+        mujoco.mjr_render(rect, scene, ctx)
+        ids3 = np.empty((self.height, self.width, 3), np.uint8)
+        zbuf = np.empty((self.height, self.width), np.float32)
+        mujoco.mjr_readPixels(ids3, zbuf, rect, ctx)
+        np.copyto(scene.flags, flags)
+        if getattr(r, "_gl_context", None):  # EGL/OSMesa images come bottom-up
+            ids3, zbuf = ids3[::-1], zbuf[::-1]
+        out["depth"] = self._metric_depth(zbuf)
+        segid = (
+            ids3[..., 0].astype(np.int64)
+            + (ids3[..., 1].astype(np.int64) << 8)
+            + (ids3[..., 2].astype(np.int64) << 16)
+        )
+        # scene segid s is stored as s + 1 (0 = background) -> model geom id or -1
+        lut = np.full(scene.ngeom + 2, -1, np.int64)
+        for g in scene.geoms[: scene.ngeom]:
+            if g.segid != -1 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                lut[g.segid + 1] = g.objid
+        ids = lut[np.minimum(segid, len(lut) - 1)]
+        out["segmentation"] = self._geom_class[ids].astype(np.int64)
+        return out
+
+    def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
+        """Reverse-Z window depth -> metric depth (m), 0 where nothing was hit."""
+        extent = self.model.stat.extent
+        znear = np.float32(self.model.vis.map.znear * extent)
+        zfar = np.float32(self.model.vis.map.zfar * extent)
+        c = -(zfar + znear) / (zfar - znear)
+        d = -(np.float32(2) * zfar * znear) / (zfar - znear)
+        c, d = np.float32(-0.5) * c - np.float32(0.5), np.float32(-0.5) * d
+        depth = (d / (zbuf.astype(np.float64) + c)).astype(np.float32)
+        depth[depth >= 0.99 * extent * self.model.vis.map.zfar] = 0.0
+        return depth
+
+    def render_reference(self, data: mujoco.MjData, rgb: bool = True) -> dict[str, np.ndarray]:
+        """Three-pass render through ``mujoco.Renderer``'s public API (reference path)."""
         r = self._renderer
         out = {}
         if rgb:

@@ -184,3 +184,17 @@ def test_start_configuration_is_contact_free(blind_env):
         blind_env._set_arm(blind_env.layout["q_start"])
         pens = [pen for _, pen, _ in blind_env._robot_pole_penetrations()]
         assert max(pens, default=-1.0) <= 1e-4, seed
+
+
+def test_two_pass_render_equals_the_public_three_pass_render(env):
+    """The fast camera path (one segmentation-mode pass read for ids and depth) must give
+    exactly the images of mujoco.Renderer's RGB, depth and segmentation modes."""
+    env.set_seed(4)
+    td = env.reset()
+    env.step(td.set(keys.ACTION, torch.full((7,), 0.3)))
+    fast = env.camera.render(env.data)
+    ref = env.camera.render_reference(env.data)
+    assert set(fast) == set(ref) == {"rgb", "depth", "segmentation"}
+    for k in ref:
+        np.testing.assert_array_equal(fast[k], ref[k], err_msg=k)
+    assert (fast["depth"] > 0).mean() > 0.5 and len(np.unique(fast["segmentation"])) >= 2
