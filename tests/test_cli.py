@@ -95,7 +95,7 @@ def test_eval_end_to_end(tmp_path, capsys):
     s = res["controllers"]["tactic-k"]
     assert s["episodes"] == 1 and 0 <= s["sr"] <= 100
     rows = (out / "episodes.csv").read_text().splitlines()
-    assert len(rows) == 2 and rows[0].startswith("controller,seed,success")
+    assert len(rows) == 2 and rows[0].startswith("controller,task,seed,success")
     assert (out / "tactic-k_seed2_forces.png").stat().st_size > 1000
     assert (out / "tactic-k_seed2.mp4").stat().st_size > 1000
     # resumable: a second run reuses the finished episode
@@ -133,7 +133,11 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
         == 0
     )
     report = (out / "report.md").read_text()
-    assert report.count("\n## ") == 5
+    assert report.count("\n## ") == 7  # six paper tables + the cost of the run
+    for label in ("tactic-k@maze-dynamic", "tactic@maze-dynamic"):
+        assert f"| {label} | 1 |" in report
+        assert (out / "episodes" / label / "5.json").exists()
+    assert "| tactic | " in report.split("## Cost of the run")[1]
     for name in (
         "tactic-l",
         "tactic-k",
@@ -145,3 +149,33 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
     ):
         assert f"| {name} | 1 |" in report
     assert "not run" not in report
+
+
+def test_eval_workers_reproduce_the_serial_run(tmp_path):
+    """Episodes in spawned worker processes give the same rows as in this process."""
+    common = [
+        "eval",
+        "--controller",
+        "tactic-k",
+        "--episodes",
+        "2",
+        "--seed",
+        "7",
+        "--max-steps",
+        "25",
+        "--threads",
+        "1",
+    ]
+    assert main([*common, "--out", str(tmp_path / "serial")]) == 0
+    assert main([*common, "--out", str(tmp_path / "par"), "--workers", "2"]) == 0
+    a = json.loads((tmp_path / "serial" / "results.json").read_text())["controllers"]["tactic-k"]
+    b = json.loads((tmp_path / "par" / "results.json").read_text())["controllers"]["tactic-k"]
+    for k in ("sr", "fv_mean", "jerk_mean", "action_mag_mean", "max_force_mean"):
+        assert a[k] == b[k], k
+    assert b["steps_per_s"] > 0 and b["wall_s"] > 0
+    for seed in (7, 8):
+        ra = json.loads(
+            (tmp_path / "serial" / "episodes" / "tactic-k" / f"{seed}.json").read_text()
+        )
+        rb = json.loads((tmp_path / "par" / "episodes" / "tactic-k" / f"{seed}.json").read_text())
+        assert ra["steps"] == rb["steps"] and ra["final_goal_dist"] == rb["final_goal_dist"]

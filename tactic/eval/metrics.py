@@ -72,4 +72,8 @@ def summarize(episodes: list[dict]) -> dict:
         if episodes
         else float("nan"),
     }
+    timed = [e for e in episodes if e.get("wall_s")]
+    if timed:  # cost of the run: control steps per wall-clock second, env + rendering included
+        out["wall_s"] = float(sum(e["wall_s"] for e in timed))
+        out["steps_per_s"] = float(sum(e["steps"] for e in timed) / out["wall_s"])
     return out

@@ -29,8 +29,9 @@ def markdown_table(rows: dict[str, dict]) -> str:
 def write_csv(path: Path, records: list[dict]) -> None:
     if not records:
         return
+    fields = list(dict.fromkeys(k for r in records for k in r))  # rows of older runs lack some
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(records[0]))
+        w = csv.DictWriter(f, fieldnames=fields, restval="")
         w.writeheader()
         w.writerows(records)
 
