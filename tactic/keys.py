@@ -63,6 +63,13 @@ ACTION_CLIPPED = (INFO, "action_clipped")  # bool (1,), the command was clipped 
 GOAL_DIST = (INFO, "goal_distance")  # float32 (1,), end-effector distance to goal, m
 UNSENSED_FORCE = (INFO, "unsensed_force")  # float32 (1,), contact force on uncovered regions, N
 
+# per-step quantities the planner computes once and shares with rollout models (they are
+# written to a shallow copy of the state; a model that does not know them ignores them)
+PLAN = "plan"
+PLAN_CONTACT_IDX = (PLAN, "contact_idx")  # int64 (K,), active taxels (force > f_min)
+PLAN_CONTACT_NORMAL = (PLAN, "contact_normal")  # (K, 3) their contact normals at q_t
+PLAN_CONTACT_JN = (PLAN, "contact_jn")  # (K, n) their normal Jacobian rows n_k^T J_k(q_t)
+
 
 def nxt(key: str | tuple[str, ...]) -> tuple[str, ...]:
     """The same key under ``"next"``: ``nxt(REWARD) == ("next", "reward")``."""

@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 from tactic import keys
 from tactic.planners.costs import discounted_sum
 from tactic.planners.sampling import HaltonSplineNoise, NoiseConfig
-from tactic.planners.shaping import ShapingConfig, safety_projection, shape_perturbations
+from tactic.planners.shaping import SafetyQP, ShapingConfig, shape_perturbations
 
 
 @dataclass
@@ -148,7 +148,7 @@ class MPPI:
         self.mu = like.new_zeros(c.horizon, self.robot.n_dof)  # (H, n) rad/s
         self.cov = torch.eye(self.robot.n_dof, dtype=like.dtype, device=like.device) * c.init_std**2
         self.best: torch.Tensor | None = None  # (H, n)
-        self._viol: torch.Tensor | None = None  # (K_viol, n) QP rows of the last sample
+        self._qp: SafetyQP | None = None  # safety QP of the last sample's violating contacts
         self.noise.reset()
 
     def shift(self, steps: int = 1) -> None:
@@ -166,18 +166,18 @@ class MPPI:
         keeps it inside the cone for all but the clipped components).
         """
         c = self.cfg
-        q = state.get(keys.Q).to(self.mu)
         forces = state.get(keys.TACTILE).to(self.mu)
-        _validate("q", q)
-        _validate("forces", forces)
         L = torch.linalg.cholesky(self.cov)
         delta = self.noise.sample(L)  # (N, H, n) rad/s
         info: dict = {}
         sh = c.shaping
         contact = bool((forces > sh.f_min).any())
-        jn = self.robot.normal_jacobians(q) if contact else None  # (22, n) at q_t
+        if contact:
+            idx, jn = self._contact_jn(state)  # (K,), (K, n) at q_t
+            forces = forces[idx]
         if sh.use_shaping and contact:
-            out = shape_perturbations(delta, self.mu, jn, forces, replace(sh, use_qp=False))
+            no_qp = replace(sh, use_qp=False)
+            out = shape_perturbations(delta, self.mu, jn, forces, no_qp, check=False)
             delta = out.delta
             info["n_active"] = int(out.active.sum())
         elif sh.use_shaping:
@@ -189,14 +189,46 @@ class MPPI:
             if self.best is not None and c.n_particles > 1:
                 u[1] = self.best
         u = self._clip(u)
-        self._viol = None
+        self._qp = None
         if sh.use_qp and contact:
             viol = (forces > sh.f_min) & (forces >= sh.f_safe)
             if bool(viol.any()):
-                self._viol = jn[viol]
+                self._qp = SafetyQP(jn[viol], max_enum=sh.qp_max_enum, check=False)
                 u, modified = self._project(u, self.mu)
                 info.update(n_violating=int(viol.sum()), qp_modified=int(modified.sum()))
         return u, info
+
+    def prepare(self, state: TensorDictBase) -> TensorDictBase:
+        """Validate ``state`` and add the kinematics of its active contacts at q_t.
+
+        The indices, contact normals and normal Jacobian rows of the taxels above ``f_min``
+        at the current configuration are computed once per step (one FK pass) and written to
+        a shallow copy of ``state`` under :data:`tactic.keys.PLAN`: shaping, the QP and the
+        rollout model's frozen normals all read them. ``state`` itself is not modified.
+        """
+        q, forces = state.get(keys.Q), state.get(keys.TACTILE)
+        if not bool(torch.isfinite(q).all() & torch.isfinite(forces).all()):
+            _validate("q", q)
+            _validate("forces", forces)
+        if state.get(keys.PLAN_CONTACT_IDX, None) is not None:
+            return state
+        idx = torch.nonzero(forces > self.cfg.shaping.f_min).flatten()
+        if idx.numel() == 0:
+            return state
+        _, n_out, J = self.robot.taxel_kinematics(q.to(self.mu), idx)  # (K, 3), (K, 3, n)
+        normals = -n_out  # the paper's contact normal: away from the touched object
+        out = state.copy()
+        out.set(keys.PLAN_CONTACT_IDX, idx)
+        out.set(keys.PLAN_CONTACT_NORMAL, normals)
+        out.set(keys.PLAN_CONTACT_JN, (normals[:, None, :] @ J)[:, 0, :])
+        return out
+
+    def _contact_jn(self, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """Active taxels (K,) and their normal Jacobian rows (K, n) at q_t."""
+        idx = state.get(keys.PLAN_CONTACT_IDX, None)
+        if idx is None:  # sample() called without prepare()
+            return self._contact_jn(self.prepare(state))
+        return idx, state.get(keys.PLAN_CONTACT_JN).to(self.mu)
 
     def total_cost(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
         """Discounted per-step cost plus the terminal term, (N,)."""
@@ -213,6 +245,7 @@ class MPPI:
         """
         c = self.cfg
         t0 = time.perf_counter()
+        state = self.prepare(state)
         u, info = self.sample(state)
         t1 = time.perf_counter()
         rollout = self.model.rollout(state, u)
@@ -256,9 +289,7 @@ class MPPI:
         action until it fits the (symmetric) velocity box keeps it in the cone; clipping
         per joint would not. Returns actions and the (...) modified mask.
         """
-        y, modified = safety_projection(
-            u - mu, mu, self._viol, max_enum=self.cfg.shaping.qp_max_enum
-        )
+        y, modified = self._qp(u - mu, mu, check=False)
         x = mu + y
         scale = (self.qd_max / x.abs().clamp(min=1e-12)).amin(-1, keepdim=True).clamp(max=1.0)
         return x * scale, modified
@@ -273,7 +304,7 @@ class MPPI:
         mu = self.plan(state)
         m = self.cfg.n_execute
         actions = self._clip(mu[:m]).clone()
-        if self.cfg.project_executed and self._viol is not None:
+        if self.cfg.project_executed and self._qp is not None:
             actions, _ = self._project(actions, torch.zeros_like(actions))
         self.shift(m)
         return actions

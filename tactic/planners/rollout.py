@@ -65,6 +65,9 @@ class KinematicRollout:
         """
         forces = state.get(keys.TACTILE)
         idx = torch.nonzero(forces > self.f_min).flatten()
+        shared = state.get(keys.PLAN_CONTACT_IDX, None)  # the planner's, at the same q_t
+        if shared is not None and torch.equal(shared, idx):
+            return idx, state.get(keys.PLAN_CONTACT_NORMAL).to(self.robot.q_min)
         q0 = state.get(keys.Q).to(self.robot.q_min)
         _, n_out = self.robot.taxel_poses(q0, idx)
         return idx, -n_out

@@ -33,6 +33,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "SafetyQP",
     "ShapedPerturbations",
     "ShapingConfig",
     "apply_shaping",
@@ -82,12 +83,16 @@ class ShapedPerturbations(NamedTuple):
 
 
 def _check_finite(**tensors: Tensor) -> None:
-    for name, t in tensors.items():
-        if not bool(torch.isfinite(t).all()):
-            raise ValueError(f"{name} contains NaN or inf values")
+    ok = None
+    for t in tensors.values():  # one host sync for all of them
+        t_ok = torch.isfinite(t).all()
+        ok = t_ok if ok is None else ok & t_ok
+    if ok is not None and not bool(ok):
+        bad = [n for n, t in tensors.items() if not bool(torch.isfinite(t).all())]
+        raise ValueError(f"{', '.join(bad)} contains NaN or inf values")
 
 
-def force_weights(f: Tensor, f_sat: float) -> Tensor:
+def force_weights(f: Tensor, f_sat: float, check: bool = True) -> Tensor:
     """Contact weights ``rho = clamp(f / F_sat, 0, 1)``.
 
     Args:
@@ -99,12 +104,13 @@ def force_weights(f: Tensor, f_sat: float) -> Tensor:
     """
     if not f_sat > 0:
         raise ValueError(f"f_sat must be positive, got {f_sat}")
-    _check_finite(forces=f)
+    if check:
+        _check_finite(forces=f)
     return (f / f_sat).clamp(0.0, 1.0)
 
 
 def contact_projectors(
-    Jn: Tensor, rho: Tensor, eps: float = 1e-4, mask: Tensor | None = None
+    Jn: Tensor, rho: Tensor, eps: float = 1e-4, mask: Tensor | None = None, check: bool = True
 ) -> tuple[Tensor, Tensor]:
     """Contact-normal filter ``G_force`` and its complement ``G_null = I - G_force``.
 
@@ -124,7 +130,8 @@ def contact_projectors(
     """
     if not eps > 0:
         raise ValueError(f"eps must be positive, got {eps}")
-    _check_finite(Jn=Jn, rho=rho)
+    if check:
+        _check_finite(Jn=Jn, rho=rho)
     k, n = Jn.shape[-2], Jn.shape[-1]
     w = rho.to(Jn).clamp_min(0.0).sqrt()  # (..., K)
     if mask is not None:
@@ -168,7 +175,7 @@ def shaping_matrix(
     return sf * G_force + sn * G_null
 
 
-def apply_shaping(S: Tensor, delta: Tensor) -> Tensor:
+def apply_shaping(S: Tensor, delta: Tensor, check: bool = True) -> Tensor:
     """Shape every perturbation, ``delta_shaped[..., j, i, :] = S @ delta[..., j, i, :]``.
 
     Args:
@@ -178,7 +185,8 @@ def apply_shaping(S: Tensor, delta: Tensor) -> Tensor:
     Returns:
         (*B, N, H, n) shaped perturbations.
     """
-    _check_finite(perturbations=delta)
+    if check:
+        _check_finite(perturbations=delta)
     return torch.matmul(delta, S.mT.unsqueeze(-3))
 
 
@@ -216,7 +224,28 @@ def _rowspace_bases(A: Tensor, rtol: float) -> Tensor:
     return vh * keep[..., None]
 
 
-def _project_enumerate(x: Tensor, A: Tensor, tol: Tensor, rtol: float) -> Tensor:
+class _EnumerationOps(NamedTuple):
+    """Precomputed operators of the 2^K active-set enumeration for fixed rows ``A``."""
+
+    v: Tensor  # (S, r, n) row-space bases V_s
+    ops: Tensor  # (n, S * (r + K)) stacked [V_s; A_unit (I - V_s^T V_s)], transposed
+    n_sub: int
+    n_ops: int
+    r: int
+
+
+def _enumeration_ops(A: Tensor, rtol: float, like: Tensor) -> _EnumerationOps:
+    v64 = _rowspace_bases(A, rtol)  # (S, r, n)
+    a64 = A.to(torch.float64)
+    a_unit = a64 / a64.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(torch.float64).tiny)
+    ops = torch.cat([v64, a_unit - (a_unit @ v64.mT) @ v64], dim=-2)  # (S, r + K, n)
+    n_sub, n_ops, n = ops.shape
+    return _EnumerationOps(
+        v64.to(like), ops.reshape(n_sub * n_ops, n).mT.to(like), n_sub, n_ops, v64.shape[1]
+    )
+
+
+def _project_enumerate(x: Tensor, e: _EnumerationOps, tol: Tensor) -> Tensor:
     """Best feasible active set per sample: x (M, n), tol (M,) -> correction z - x (M, n).
 
     Candidate ``s`` is ``z_s = x - V_s^T V_s x`` with objective ``||V_s x||^2`` and constraint
@@ -224,26 +253,19 @@ def _project_enumerate(x: Tensor, A: Tensor, tol: Tensor, rtol: float) -> Tensor
     sample fits every row); infeasible candidates are masked and the cheapest one wins.
     All candidates of a chunk of samples come from one GEMM against the stacked operators.
     """
-    v64 = _rowspace_bases(A, rtol)  # (S, r, n)
-    a64 = A.to(torch.float64)
-    a_unit = a64 / a64.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(torch.float64).tiny)
-    ops = torch.cat([v64, a_unit - (a_unit @ v64.mT) @ v64], dim=-2)  # (S, r + K, n)
-    n_sub, n_ops, n = ops.shape
-    r = v64.shape[1]
-    v = v64.to(x)
-    ops = ops.reshape(n_sub * n_ops, n).mT.to(x)  # (n, S * (r + K))
+    n_sub, n_ops, r = e.n_sub, e.n_ops, e.r
     out = torch.empty_like(x)
     chunk = max(1, _QP_CHUNK // (n_sub * n_ops))
     for lo in range(0, x.shape[0], chunk):  # chunks bound memory; each is one tensor program
         xc = x[lo : lo + chunk]  # (m, n)
-        cand = (xc @ ops).view(-1, n_sub, n_ops)  # (m, S, r + K)
+        cand = (xc @ e.ops).view(-1, n_sub, n_ops)  # (m, S, r + K)
         coef, values = cand[..., :r], cand[..., r:]  # V_s x, normalised constraints at z_s
         feasible = values.amin(-1) >= -tol[lo : lo + chunk, None]  # (m, S)
         feasible[:, -1] = True  # the full set projects onto null(A): always feasible
         objective = coef.square().sum(-1).masked_fill(~feasible, math.inf)  # (m, S)
         best = objective.argmin(-1)  # (m,)
         rows = torch.arange(xc.shape[0], device=x.device)
-        out[lo : lo + chunk] = -torch.einsum("mr,mrn->mn", coef[rows, best], v[best])
+        out[lo : lo + chunk] = -torch.einsum("mr,mrn->mn", coef[rows, best], e.v[best])
     return out
 
 
@@ -280,6 +302,61 @@ def _project_cvxpy(x: Tensor, A: Tensor) -> Tensor:
     return torch.as_tensor(e.value, dtype=x.dtype, device=x.device)
 
 
+class SafetyQP:
+    """The safety projection for one set of constraint rows, reusable within a control step.
+
+    ``SafetyQP(A)(d, mu)`` solves, per sample, ``argmin_y ||y - d||^2  s.t.  A (mu + y) >= 0``
+    (see :func:`safety_projection`). Building it computes the ``2^K`` active-set operators
+    once (an SVD per subset, in float64); every call then costs one GEMM per chunk of
+    violating samples, so the planner projects its particles and its executed action with
+    one set-up.
+
+    Args:
+        A: (K, n) constraint rows ``J_viol``, oriented so ``A u > 0`` is separation.
+        max_enum: largest K solved by enumeration; above, a cvxpy QP.
+        tol: relative feasibility tolerance, default ``1000 eps_dtype``.
+        check: raise on NaN / inf rows.
+    """
+
+    def __init__(
+        self, A: Tensor, *, max_enum: int = 8, tol: float | None = None, check: bool = True
+    ) -> None:
+        if check:
+            _check_finite(J_viol=A)
+        if A.ndim != 2:
+            raise ValueError(f"A must be (K, n), got {tuple(A.shape)}")
+        self.A, self.max_enum, self.tol = A, max_enum, tol
+        self._ops: _EnumerationOps | None = None
+
+    def __call__(self, d: Tensor, mu: Tensor, check: bool = True) -> tuple[Tensor, Tensor]:
+        if check:
+            _check_finite(perturbations=d, mu=mu)
+        if self.A.shape[-1] != d.shape[-1]:
+            raise ValueError(f"A must be (K, {d.shape[-1]}), got {tuple(self.A.shape)}")
+        A = self.A.to(d)
+        x = (mu.to(d) + d).expand(d.shape)  # (..., n)
+        if A.shape[0] == 0:
+            return d, torch.zeros(d.shape[:-1], dtype=torch.bool, device=d.device)
+        r = x @ A.mT  # (..., K)
+        modified = (r < 0).any(-1)  # (...)
+        # only violating samples need work; the rest are returned bit for bit
+        bad = modified.reshape(-1)  # (M,)
+        xb = x.reshape(-1, x.shape[-1])[bad]  # (M_bad, n)
+        y = d.reshape(-1, d.shape[-1]).clone()  # (M, n)
+        if xb.shape[0] == 0:
+            return y.view(x.shape), modified
+        if A.shape[0] > self.max_enum:
+            corr = _project_cvxpy(xb, A)
+        else:
+            eps = torch.finfo(d.dtype).eps
+            if self._ops is None or self._ops.v.dtype != d.dtype or self._ops.v.device != d.device:
+                self._ops = _enumeration_ops(A, 100 * eps, d)
+            rel = self.tol if self.tol is not None else 1000 * eps
+            corr = _project_enumerate(xb, self._ops, rel * xb.norm(dim=-1))
+        y[bad] += corr
+        return y.view(x.shape), modified
+
+
 def safety_projection(
     d: Tensor,
     mu: Tensor,
@@ -296,7 +373,8 @@ def safety_projection(
     candidate with the lowest objective is the exact QP solution. Samples that already satisfy
     every constraint are returned unchanged (bit for bit). ``K == 0`` returns ``d``. For
     ``K > max_enum`` (2^K candidates would dominate the cost) the violating samples go to one
-    cvxpy QP (CLARABEL, else OSQP) on the CPU.
+    cvxpy QP (CLARABEL, else OSQP) on the CPU. To project several batches against the same
+    rows, build one :class:`SafetyQP` and call it.
 
     Args:
         d: (..., n) perturbations, e.g. (N, H, n).
@@ -313,26 +391,7 @@ def safety_projection(
     _check_finite(perturbations=d, mu=mu, J_viol=A)
     if A.ndim != 2 or A.shape[-1] != d.shape[-1]:
         raise ValueError(f"A must be (K, {d.shape[-1]}), got {tuple(A.shape)}")
-    A = A.to(d)
-    x = (mu.to(d) + d).expand(d.shape)  # (..., n)
-    if A.shape[0] == 0:
-        return d, torch.zeros(d.shape[:-1], dtype=torch.bool, device=d.device)
-    r = x @ A.mT  # (..., K)
-    modified = (r < 0).any(-1)  # (...)
-    # only violating samples need work; the rest are returned bit for bit
-    bad = modified.reshape(-1)  # (M,)
-    xb = x.reshape(-1, x.shape[-1])[bad]  # (M_bad, n)
-    y = d.reshape(-1, d.shape[-1]).clone()  # (M, n)
-    if xb.shape[0] == 0:
-        return y.view(x.shape), modified
-    if A.shape[0] > max_enum:
-        corr = _project_cvxpy(xb, A)
-    else:
-        eps = torch.finfo(d.dtype).eps
-        rel = tol if tol is not None else 1000 * eps
-        corr = _project_enumerate(xb, A, rel * xb.norm(dim=-1), rtol=100 * eps)
-    y[bad] += corr
-    return y.view(x.shape), modified
+    return SafetyQP(A, max_enum=max_enum, tol=tol, check=False)(d, mu, check=False)
 
 
 def shape_perturbations(
@@ -341,6 +400,7 @@ def shape_perturbations(
     Jn: Tensor,
     forces: Tensor,
     cfg: ShapingConfig | None = None,
+    check: bool = True,
 ) -> ShapedPerturbations:
     """Contact-aware sampling for one MPC step: active set, shaping, safety projection.
 
@@ -356,6 +416,8 @@ def shape_perturbations(
             cast to ``delta``'s dtype and device, like ``forces``.
         forces: (K_all,) taxel normal forces in Newtons.
         cfg: hyper-parameters (paper defaults).
+        check: raise on NaN / inf inputs (one host sync); callers that validated them
+            already pass False.
 
     Returns:
         :class:`ShapedPerturbations` with the final (N, H, n) perturbations.
@@ -367,16 +429,18 @@ def shape_perturbations(
             f"Jn must be (K_all, n) and forces (K_all,); got {tuple(Jn.shape)}, "
             f"{tuple(forces.shape)}"
         )
-    _check_finite(forces=forces, Jn=Jn, perturbations=delta, mu=mu)
+    if check:
+        _check_finite(forces=forces, Jn=Jn, perturbations=delta, mu=mu)
     active = forces > cfg.f_min  # (K_all,)
     violating = active & (forces >= cfg.f_safe)  # (K_all,)
     if cfg.use_shaping:
-        rho = force_weights(forces, cfg.f_sat)
-        g_force, g_null = contact_projectors(Jn, rho, cfg.eps, mask=active)
+        rho = force_weights(forces, cfg.f_sat, check=False)
+        g_force, g_null = contact_projectors(Jn, rho, cfg.eps, mask=active, check=False)
         S = shaping_matrix(g_force, g_null, cfg.sigma_force, cfg.sigma_null, cfg.sigma_min)
-        delta = apply_shaping(S, delta)
+        delta = apply_shaping(S, delta, check=False)
     if cfg.use_qp:
-        delta, modified = safety_projection(delta, mu, Jn[violating], max_enum=cfg.qp_max_enum)
+        qp = SafetyQP(Jn[violating], max_enum=cfg.qp_max_enum, check=False)
+        delta, modified = qp(delta, mu, check=False)
     else:
         modified = torch.zeros(delta.shape[:-1], dtype=torch.bool, device=delta.device)
     return ShapedPerturbations(delta, modified, active, violating)

@@ -16,6 +16,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from tactic.robots.assets import DATA_DIR, kinematic_mjcf, kinova3_xml_path
@@ -69,6 +70,17 @@ class TaxelLayout:
             axes=torch.tensor([r["axis"] for r in rows], dtype=f64),
             pad_size=tuple(spec["pad_size"]),
         )
+
+
+def _cross(a: torch.Tensor, b: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Cross product over ``dim`` (size 3) with broadcasting.
+
+    Written out by components: ``torch.linalg.cross`` with broadcast operands takes a slow
+    path (about 20 ms for 30000 x 2 x 7 triples on one CPU core, 10x these six products).
+    """
+    a0, a1, a2 = a.unbind(dim)
+    b0, b1, b2 = b.unbind(dim)
+    return torch.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], dim)
 
 
 def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -194,33 +206,62 @@ class Robot(torch.nn.Module):
         self._check(q)
         if not self._z_axes:
             return self._link_frames_general(q)
-        rots, origins = self._chain(q, keep=True)
-        return torch.stack(rots, -3), torch.stack(origins, -2)
+        rots, origins, _ = self._chain(q, keep=True)
+        n, shp = self.n_dof, q.shape[:-1]
+        R = torch.stack(rots, 0).permute(3, 0, 1, 2).reshape(*shp, n, 3, 3)
+        return R, torch.stack(origins, 0).permute(2, 0, 1).reshape(*shp, n, 3)
 
     def _chain(self, q: torch.Tensor, keep: bool):
-        """The FK recursion for z-axis joints: all link frames (lists) or only the last.
+        """The FK recursion for z-axis joints, in a batch-last layout.
 
-        ``A = R_parent @ Fr`` is a product with a constant matrix; ``Rz(q)`` then only mixes
-        A's first two columns (elementwise), which avoids batched 3x3 matmuls.
+        The batch ``q.shape[:-1]`` is flattened to ``B`` and kept last: rotations are
+        (3, 3, B), origins and joint axes (3, B). ``A = R_parent @ Fr`` is then one wide GEMM
+        per joint against a constant 3 x 3, and ``Rz(q)`` mixes A's first two columns
+        elementwise along contiguous rows; both are several times faster on CPUs than
+        batched 3 x 3 products over a batch-first layout.
+
+        Returns:
+            lists of all link rotations (3, 3, B), origins (3, B) and world joint axes
+            (3, B) when ``keep``, else the last link's rotation and origin.
         """
-        c, s = torch.cos(q), torch.sin(q)
-        rots, origins = [], []
+        qf = q.reshape(-1, q.shape[-1]).T.contiguous()  # (n, B)
+        B = qf.shape[1]
+        c, s = torch.cos(qf), torch.sin(qf)
+        rots, origins, axes = [], [], []
         R = p = None
         for j in range(self.n_dof):
             Fr, Fp = self._fixed[j, :3, :3], self._fixed[j, :3, 3]
             if R is None:
-                A = Fr.expand(*q.shape[:-1], 3, 3)
-                p = Fp.expand(*q.shape[:-1], 3)
+                A = Fr[:, :, None].expand(3, 3, B)
+                p = Fp[:, None].expand(3, B)
             else:
-                A = R @ Fr
-                p = p + R @ Fp
-            cj, sj = c[..., j, None], s[..., j, None]
-            a0, a1 = A[..., :, 0], A[..., :, 1]
-            R = torch.stack([a0 * cj + a1 * sj, a1 * cj - a0 * sj, A[..., :, 2]], -1)
+                A = torch.matmul(Fr.T, R)  # A[i, :, b] = Fr^T R[i, :, b], i.e. A = R Fr
+                p = p + (R * Fp[None, :, None]).sum(1)
+            a0, a1 = A[:, 0], A[:, 1]
+            R = torch.stack([a0 * c[j] + a1 * s[j], a1 * c[j] - a0 * s[j], A[:, 2]], 1)
             if keep:
                 rots.append(R)
                 origins.append(p)
-        return (rots, origins) if keep else (R, p)
+                axes.append(A[:, 2])  # Rz(q) keeps the third column: the joint axis
+        return (rots, origins, axes) if keep else (R, p)
+
+    def _ee_soa(self, R: torch.Tensor, p: torch.Tensor, shp) -> tuple[torch.Tensor, torch.Tensor]:
+        """End-effector pose from the last link's (3, 3, B) / (3, B) frame, batch-first."""
+        off = self._ee_offset
+        p_ee = p + (R * off[:3, 3][None, :, None]).sum(1)
+        R_ee = torch.matmul(off[:3, :3].T, R)
+        return p_ee.T.reshape(*shp, 3), R_ee.permute(2, 0, 1).reshape(*shp, 3, 3)
+
+    def _taxels_soa(self, rots, origins, link, pos, nrm):
+        """Taxel centres and outward normals (K, 3, B) from batch-last link frames."""
+        used = sorted(set(link.tolist()))
+        where = {l_: i for i, l_ in enumerate(used)}
+        sel = torch.tensor([where[l_] for l_ in link.tolist()], device=link.device)
+        Rk = torch.stack([rots[l_] for l_ in used], 0)[sel]  # (K, 3, 3, B)
+        ok = torch.stack([origins[l_] for l_ in used], 0)[sel]  # (K, 3, B)
+        pk = (Rk * pos[:, None, :, None]).sum(2) + ok
+        nk = (Rk * nrm[:, None, :, None]).sum(2)
+        return pk, nk
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         rots, origins = [], []
@@ -264,8 +305,7 @@ class Robot(torch.nn.Module):
         if not self._z_axes:
             return self._ee_from_frames(*self.link_frames(q))
         R, p = self._chain(q, keep=False)
-        off = self._ee_offset
-        return p + R @ off[:3, 3], R @ off[:3, :3]
+        return self._ee_soa(R, p, q.shape[:-1])
 
     def planning_kinematics(
         self, q: torch.Tensor, idx=None, normals: torch.Tensor | None = None
@@ -277,22 +317,43 @@ class Robot(torch.nn.Module):
         if idx is None or len(idx) == 0:
             p, R = self.ee_pose(q)
             return p, R, q.new_zeros(*q.shape[:-1], 0, self.n_dof)
+        if not self._z_axes:
+            return self._planning_kinematics_general(q, idx, normals)
+        self._check(q)
+        link, pos, nrm, dep = self._select(idx)
+        shp, K = q.shape[:-1], len(link)
+        rots, origins, axes = self._chain(q, keep=True)
+        p_ee, R_ee = self._ee_soa(rots[-1], origins[-1], shp)
+        pk, n_out = self._taxels_soa(rots, origins, link, pos, nrm)  # (K, 3, B)
+        if normals is None:
+            n_c = -n_out
+        elif normals.ndim == 2:  # frozen for the whole batch
+            n_c = normals[:, :, None]  # (K, 3, 1)
+        else:
+            n_c = normals.expand(*shp, K, 3).reshape(-1, K, 3).permute(1, 2, 0)  # (K, 3, B)
+        z, o = torch.stack(axes, 0), torch.stack(origins, 0)  # (n, 3, B)
+        # n_k . (z_j x (p_k - o_j)) = z_j . (p_k x n_k) + n_k . (o_j x z_j): no (K, n) cross
+        w = _cross(pk, n_c, dim=1)  # (K, 3, B)
+        m = _cross(o, z, dim=1)  # (n, 3, B)
+        jn = (w[:, None] * z[None]).sum(2) + (n_c[:, None] * m[None]).sum(2)  # (K, n, B)
+        jn = jn * dep[:, :, None]
+        return p_ee, R_ee, jn.permute(2, 0, 1).reshape(*shp, K, self.n_dof)
+
+    def _planning_kinematics_general(self, q, idx, normals):
         Rl, o = self.link_frames(q)
         p_ee, R_ee = self._ee_from_frames(Rl, o)
         pk, n_out, dep = self._taxels_from_frames(Rl, o, idx)
         n_c = -n_out if normals is None else normals
         z = self._joint_axes_world(Rl)
-        cols = torch.cross(z[..., None, :, :], pk[..., :, None, :] - o[..., None, :, :], dim=-1)
-        # n_k^T J_k: column j is n_k . (z_j x (p_k - o_j)), masked by dependency
-        jn = (cols * n_c[..., :, None, :]).sum(-1) * dep
-        return p_ee, R_ee, jn
+        cols = _cross(z[..., None, :, :], pk[..., :, None, :] - o[..., None, :, :])
+        return p_ee, R_ee, (cols * n_c[..., :, None, :]).sum(-1) * dep
 
     def ee_jacobian(self, q: torch.Tensor) -> torch.Tensor:
         """Geometric end-effector Jacobian (..., 6, n): linear rows then angular rows."""
         R, o = self.link_frames(q)
         p_ee, _ = self._ee_from_frames(R, o)
         z = self._joint_axes_world(R)
-        lin = torch.cross(z, p_ee[..., None, :] - o, dim=-1)  # (..., n, 3)
+        lin = _cross(z, p_ee[..., None, :] - o)  # (..., n, 3)
         return torch.cat([lin, z], -1).transpose(-1, -2)
 
     def _joint_axes_world(self, R: torch.Tensor) -> torch.Tensor:
@@ -338,13 +399,63 @@ class Robot(torch.nn.Module):
         self, q: torch.Tensor, idx=None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Positions (..., K, 3), outward normals (..., K, 3) and Jacobians (..., K, 3, n)."""
-        R, o = self.link_frames(q)
-        p, n, dep = self._taxels_from_frames(R, o, idx)
-        z = self._joint_axes_world(R)
-        # (..., K, n, 3): column j is z_j x (p_k - o_j), zero for joints after the link
-        cols = torch.cross(z[..., None, :, :], p[..., :, None, :] - o[..., None, :, :], dim=-1)
-        J = (cols * dep[..., None]).transpose(-1, -2)
-        return p, n, J
+        self._check(q)
+        if q.ndim == 1 and q.device.type == "cpu" and self._z_axes:
+            return self._taxel_kinematics_single(q, idx)
+        if not self._z_axes:
+            R, o = self.link_frames(q)
+            p, n, dep = self._taxels_from_frames(R, o, idx)
+            z = self._joint_axes_world(R)
+            cols = _cross(z[..., None, :, :], p[..., :, None, :] - o[..., None, :, :])
+            return p, n, (cols * dep[..., None]).transpose(-1, -2)
+        link, pos, nrm, dep = self._select(idx)
+        shp, K = q.shape[:-1], len(link)
+        rots, origins, axes = self._chain(q, keep=True)
+        pk, nk = self._taxels_soa(rots, origins, link, pos, nrm)  # (K, 3, B)
+        z, o = torch.stack(axes, 0), torch.stack(origins, 0)  # (n, 3, B)
+        # column j: z_j x (p_k - o_j) = z_j x p_k + o_j x z_j, zero for joints after the link
+        cols = _cross(z[None], pk[:, None], dim=2) + _cross(o, z, dim=1)[None]  # (K, n, 3, B)
+        cols = cols * dep[:, :, None, None]
+        J = cols.permute(3, 0, 2, 1).reshape(*shp, K, 3, self.n_dof)
+        return pk.permute(2, 0, 1).reshape(*shp, K, 3), nk.permute(2, 0, 1).reshape(*shp, K, 3), J
+
+    def _taxel_kinematics_single(self, q: torch.Tensor, idx=None):
+        """:meth:`taxel_kinematics` for one configuration (n,), in float64 NumPy.
+
+        The planner needs the contact kinematics at q_t once per control step; for a single
+        configuration a tensor program is all per-op overhead (about 80 ops), NumPy on 3 x 3
+        arrays is several times faster. Same math as the batched path (tested equal).
+        """
+        link, pos, nrm, dep = (t.detach().cpu().double().numpy() for t in self._select(idx))
+        fixed = self._fixed_np()
+        qn = q.detach().cpu().double().numpy()
+        c, s = np.cos(qn), np.sin(qn)
+        R, p = np.eye(3), np.zeros(3)
+        rots, origins = [], []
+        for j in range(self.n_dof):
+            p = p + R @ fixed[j, :3, 3]
+            A = R @ fixed[j, :3, :3]
+            R = np.stack(
+                [A[:, 0] * c[j] + A[:, 1] * s[j], A[:, 1] * c[j] - A[:, 0] * s[j], A[:, 2]], 1
+            )
+            rots.append(R)
+            origins.append(p)
+        rots, origins = np.stack(rots), np.stack(origins)  # (n, 3, 3), (n, 3)
+        li = link.astype(np.int64)
+        pk = np.einsum("kij,kj->ki", rots[li], pos) + origins[li]  # (K, 3)
+        nk = np.einsum("kij,kj->ki", rots[li], nrm)
+        z = rots[:, :, 2]  # (n, 3)
+        cols = np.cross(z[None], pk[:, None] - origins[None]) * dep[..., None]  # (K, n, 3)
+        like = self._fixed
+        out = (pk, nk, cols.transpose(0, 2, 1))
+        return tuple(torch.from_numpy(np.ascontiguousarray(a)).to(like) for a in out)
+
+    def _fixed_np(self) -> np.ndarray:
+        cache = getattr(self, "_fixed_np_cache", None)
+        if cache is None or cache[0] is not self._fixed:
+            cache = (self._fixed, self._fixed.detach().cpu().double().numpy())
+            self._fixed_np_cache = cache
+        return cache[1]
 
     def normal_jacobians(self, q: torch.Tensor, idx=None, normals=None) -> torch.Tensor:
         """Normal Jacobian rows ``Jn_k = n_k^T J_k``, (..., K, n).

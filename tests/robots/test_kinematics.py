@@ -100,6 +100,38 @@ def test_batched_shapes_subsets_and_dtypes(robot):
         robot.taxel_jacobians(q[..., :6])
 
 
+def test_single_configuration_path_equals_the_batched_one(robot):
+    """One configuration (n,) goes through a NumPy path; it must equal the batched program."""
+    q = torch.tensor(_random_q(robot, 4, seed=5))
+    for qi in q:
+        for idx in (None, [0, 7, 21], torch.tensor([12])):
+            single = robot.taxel_kinematics(qi, idx)
+            batched = robot.taxel_kinematics(qi[None], idx)
+            for a, b in zip(single, batched, strict=True):
+                assert a.dtype == b.dtype and a.shape == b.shape[1:]
+                torch.testing.assert_close(a, b[0], atol=1e-12, rtol=0)
+    r32 = load_robot("kinova3").float()
+    assert r32.taxel_kinematics(q[0].float())[2].dtype == torch.float32
+
+
+def test_planning_kinematics_matches_per_taxel_jacobians(robot):
+    """The rollout's normal rows (triple-product form, batch-last FK) against n^T J."""
+    q = torch.tensor(_random_q(robot, 24, seed=6)).reshape(4, 6, 7)
+    idx = torch.tensor([2, 9, 17])
+    p, R = robot.ee_pose(q)
+    J = robot.taxel_jacobians(q, idx)  # (4, 6, 3, 3, 7)
+    _, n_out = robot.taxel_poses(q, idx)
+    frozen = torch.tensor([[0.0, 0.6, 0.8], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]).double()
+    per_batch = -n_out  # (4, 6, 3, 3)
+    for normals in (None, frozen, per_batch[:, :1]):
+        p2, R2, jn = robot.planning_kinematics(q, idx, normals)
+        n_c = -n_out if normals is None else normals.expand_as(n_out)
+        ref = (n_c[..., None, :] @ J)[..., 0, :]
+        torch.testing.assert_close(jn, ref, atol=1e-12, rtol=0)
+        torch.testing.assert_close(p2, p)
+        torch.testing.assert_close(R2, R)
+
+
 def test_jacobian_matches_finite_differences(robot):
     q = torch.tensor(_random_q(robot, 4, seed=3))
     J = robot.taxel_jacobians(q)
