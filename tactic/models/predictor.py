@@ -110,6 +110,23 @@ class AdaLNBlock(nn.Module):
         x = x + g1 * self.proj(a.transpose(1, 2).reshape(n, l, d))
         return x + g2 * self.mlp(modulate(self.norm2(x), sh2, sc2))
 
+    def forward_last(self, x: Tensor, c: Tensor) -> Tensor:
+        """:meth:`forward` for the last token only, (N, l, D) -> (N, 1, D).
+
+        Keys and values still come from every token, but the query, the projection and the
+        MLP run on the last token alone (under the frame-causal mask the last token attends
+        to all, so no mask is needed). Same math as ``forward(x, c, mask)[:, -1:]``.
+        """
+        sh1, sc1, g1, sh2, sc2, g2 = self.ada(c).chunk(6, dim=-1)
+        n, l, d = x.shape
+        h = modulate(self.norm1(x), sh1, sc1)
+        w, b = self.qkv.weight, self.qkv.bias
+        q = F.linear(h[:, -1:], w[:d], b[:d]).view(n, 1, self.heads, -1)
+        k, v = F.linear(h, w[d:], b[d:]).view(n, l, 2, self.heads, -1).unbind(2)
+        a = F.scaled_dot_product_attention(q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2))
+        x = x[:, -1:] + g1[:, -1:] * self.proj(a.transpose(1, 2).reshape(n, 1, d))
+        return x + g2[:, -1:] * self.mlp(modulate(self.norm2(x), sh2[:, -1:], sc2[:, -1:]))
+
 
 class LatentPredictor(nn.Module):
     """F_l: ViT predictor over a window of latents with frame-causal attention and AdaLN actions.
@@ -169,8 +186,48 @@ class LatentPredictor(nn.Module):
         return z + out if self.predict_delta else out
 
     def step(self, z: Tensor, c: Tensor) -> Tensor:
-        """One step of F_l: window (N, l, d_z), (N, l, d_a) -> z_hat_{t+1} (N, d_z)."""
-        return self(z, c)[:, -1]
+        """One step of F_l: window (N, l, d_z), (N, l, d_a) -> z_hat_{t+1} (N, d_z).
+
+        Equals ``self(z, c)[:, -1]``; computes only what the last token's output needs.
+        """
+        l = z.shape[1]
+        if l > self.context:
+            raise ValueError(
+                f"window of {l} latents exceeds the predictor context L={self.context}"
+            )
+        return self._step_tokens(self.inp(z) + self.pos[:, :l], z[:, -1], c)
+
+    def _step_tokens(self, x: Tensor, z_last: Tensor, c: Tensor) -> Tensor:
+        """Blocks on embedded window tokens x (N, l, D); the last token's prediction (N, d_z)."""
+        mask = self.causal_mask[: x.shape[1], : x.shape[1]]
+        for blk in self.blocks[:-1]:
+            x = blk(x, c, mask)
+        x = self.blocks[-1].forward_last(x, c)  # (N, 1, D)
+        sh, sc = self.final_ada(c[:, -1:]).chunk(2, dim=-1)
+        out = self.out(modulate(self.norm(x), sh, sc))[:, 0]
+        return z_last + out if self.predict_delta else out
+
+    def rollout(self, z_context: Tensor, c: Tensor) -> Tensor:
+        """:func:`sliding_window_rollout` of :meth:`step`, reusing the input projections.
+
+        A latent's input projection does not depend on its place in the window (the
+        position embedding is added afterwards), so each step projects only the newest
+        prediction. Same arguments and result as ``sliding_window_rollout(self.step, ...)``.
+        """
+        L = z_context.shape[1]
+        H = c.shape[1] - L + 1
+        if H < 1:
+            raise ValueError(f"need at least L={L} action embeddings, got {c.shape[1]}")
+        if L > self.context:
+            raise ValueError(
+                f"window of {L} latents exceeds the predictor context L={self.context}"
+            )
+        proj, z_last, out = self.inp(z_context), z_context[:, -1], []
+        for i in range(H):
+            z_last = self._step_tokens(proj + self.pos[:, :L], z_last, c[:, i : i + L])
+            out.append(z_last)
+            proj = torch.cat([proj[:, 1:], self.inp(z_last)[:, None]], dim=1)
+        return torch.stack(out, dim=1)
 
 
 class DraftPredictor(nn.Module):

@@ -343,7 +343,10 @@ class WorldModel(pl.LightningModule):
         if context_actions is None:
             context_actions = self.action_encoder.mean.expand(1, L - 1, -1)
         u = torch.cat([context_actions.expand(N, L - 1, -1), actions], dim=1)
-        return sliding_window_rollout(step, z_context.expand(N, -1, -1), self.embed_actions(u))
+        z, c = z_context.expand(N, -1, -1), self.embed_actions(u)
+        if step == self.predictor.step:  # the full predictor's own rollout reuses projections
+            return self.predictor.rollout(z, c)
+        return sliding_window_rollout(step, z, c)
 
     def decode_contacts(self, z: Tensor) -> Tensor:
         """Per-taxel contact probabilities (..., n_taxels) from latents (..., d_z)."""

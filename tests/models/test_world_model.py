@@ -114,6 +114,20 @@ def test_sliding_window_rollout_matches_a_manual_loop():
         win.append(nxt)
 
 
+def test_last_token_step_and_cached_rollout_equal_the_full_forward():
+    """step() runs only the last token through the last block, rollout() reuses the input
+    projections; both must equal the plain all-token forward pass."""
+    f = _predictor()
+    _randomize(f)
+    z, c = torch.randn(4, 3, 12), torch.randn(4, 2 + 6, 4)
+    for l in (1, 2, 3):
+        torch.testing.assert_close(f.step(z[:, :l], c[:, :l]), f(z[:, :l], c[:, :l])[:, -1])
+    ref = sliding_window_rollout(lambda zz, cc: f(zz, cc)[:, -1], z, c)
+    torch.testing.assert_close(f.rollout(z, c), ref)
+    with pytest.raises(ValueError, match="action embeddings"):
+        f.rollout(z, c[:, :2])
+
+
 def test_coordconv_makes_taxel_features_position_sensitive():
     torch.manual_seed(0)
     f = torch.zeros(2, 22)
