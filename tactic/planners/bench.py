@@ -285,8 +285,9 @@ def bench_controller(
 
     Parts (median / p90 ms over ``steps`` steps, episodes restarted when they end): render,
     proximity-mask generation, encoding, sampling + shaping + QP, kinematic rollout, latent
-    (draft) rollout and decoding, full-model re-scoring, scoring, MPPI update, and the whole
-    step (planner call + environment step).
+    (draft) rollout and decoding, full-model re-scoring, scoring, MPPI update, the
+    controller's own latency (mask + planner call; the camera and physics of a real robot
+    are not part of it) and the whole simulated step (planner call + environment step).
     """
     from tactic.envs import make
     from tactic.planners.controller import CONTROLLERS, make_controller
@@ -322,6 +323,9 @@ def bench_controller(
         for k, v in env.timings.items():
             add(k, v)
         add("planner_ms", (t1 - t0) * 1e3)
+        # what the controller itself spends: the proximity mask (computed with the
+        # observation) and the planner call; simulation and rendering stand in for hardware
+        add("controller_ms", (t1 - t0) * 1e3 + env.timings.get("mask_ms", 0.0))
         add("env_step_ms", (t2 - t1) * 1e3)
         add("control_step_ms", (t2 - t0) * 1e3)
         td = out

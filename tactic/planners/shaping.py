@@ -227,45 +227,48 @@ def _rowspace_bases(A: Tensor, rtol: float) -> Tensor:
 class _EnumerationOps(NamedTuple):
     """Precomputed operators of the 2^K active-set enumeration for fixed rows ``A``."""
 
-    v: Tensor  # (S, r, n) row-space bases V_s
-    ops: Tensor  # (n, S * (r + K)) stacked [V_s; A_unit (I - V_s^T V_s)], transposed
+    cons: Tensor  # (n, S * K): x -> unit-row constraint values A_unit (I - Q_s) x, all s
+    proj: Tensor  # (n, S * n): x -> Q_s x for all subsets s (Q_s symmetric)
     n_sub: int
-    n_ops: int
-    r: int
+    k: int
 
 
 def _enumeration_ops(A: Tensor, rtol: float, like: Tensor) -> _EnumerationOps:
     v64 = _rowspace_bases(A, rtol)  # (S, r, n)
+    q64 = v64.mT @ v64  # (S, n, n) projectors onto row(A_s)
     a64 = A.to(torch.float64)
     a_unit = a64 / a64.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(torch.float64).tiny)
-    ops = torch.cat([v64, a_unit - (a_unit @ v64.mT) @ v64], dim=-2)  # (S, r + K, n)
-    n_sub, n_ops, n = ops.shape
+    cons = a_unit - a_unit @ q64  # (S, K, n)
+    n_sub, k, n = cons.shape
     return _EnumerationOps(
-        v64.to(like), ops.reshape(n_sub * n_ops, n).mT.to(like), n_sub, n_ops, v64.shape[1]
+        cons.reshape(n_sub * k, n).mT.to(like).contiguous(),
+        q64.reshape(n_sub * n, n).mT.to(like).contiguous(),
+        n_sub,
+        k,
     )
 
 
 def _project_enumerate(x: Tensor, e: _EnumerationOps, tol: Tensor) -> Tensor:
     """Best feasible active set per sample: x (M, n), tol (M,) -> correction z - x (M, n).
 
-    Candidate ``s`` is ``z_s = x - V_s^T V_s x`` with objective ``||V_s x||^2`` and constraint
-    values ``A z_s = A (I - V_s^T V_s) x`` (rows scaled to unit norm so one tolerance per
-    sample fits every row); infeasible candidates are masked and the cheapest one wins.
-    All candidates of a chunk of samples come from one GEMM against the stacked operators.
+    Candidate ``s`` is ``z_s = x - Q_s x`` with objective ``||Q_s x||^2`` and constraint
+    values ``A z_s = A (I - Q_s) x`` (rows scaled to unit norm so one tolerance per sample
+    fits every row); infeasible candidates are masked and the cheapest one wins. All
+    candidates of a chunk of samples come from two GEMMs against the stacked operators.
     """
-    n_sub, n_ops, r = e.n_sub, e.n_ops, e.r
+    n_sub, k, n = e.n_sub, e.k, x.shape[-1]
     out = torch.empty_like(x)
-    chunk = max(1, _QP_CHUNK // (n_sub * n_ops))
+    chunk = max(1, _QP_CHUNK // (n_sub * (n + k)))
     for lo in range(0, x.shape[0], chunk):  # chunks bound memory; each is one tensor program
         xc = x[lo : lo + chunk]  # (m, n)
-        cand = (xc @ e.ops).view(-1, n_sub, n_ops)  # (m, S, r + K)
-        coef, values = cand[..., :r], cand[..., r:]  # V_s x, normalised constraints at z_s
+        m = xc.shape[0]
+        values = (xc @ e.cons).view(m, n_sub, k)  # normalised constraints at z_s
+        qx = (xc @ e.proj).view(m, n_sub, n)  # Q_s x
         feasible = values.amin(-1) >= -tol[lo : lo + chunk, None]  # (m, S)
         feasible[:, -1] = True  # the full set projects onto null(A): always feasible
-        objective = coef.square().sum(-1).masked_fill(~feasible, math.inf)  # (m, S)
+        objective = qx.square().sum(-1).masked_fill(~feasible, math.inf)  # (m, S)
         best = objective.argmin(-1)  # (m,)
-        rows = torch.arange(xc.shape[0], device=x.device)
-        out[lo : lo + chunk] = -torch.einsum("mr,mrn->mn", coef[rows, best], e.v[best])
+        out[lo : lo + chunk] = -qx.gather(1, best[:, None, None].expand(m, 1, n))[:, 0]
     return out
 
 
@@ -349,7 +352,8 @@ class SafetyQP:
             corr = _project_cvxpy(xb, A)
         else:
             eps = torch.finfo(d.dtype).eps
-            if self._ops is None or self._ops.v.dtype != d.dtype or self._ops.v.device != d.device:
+            ops = self._ops
+            if ops is None or ops.proj.dtype != d.dtype or ops.proj.device != d.device:
                 self._ops = _enumeration_ops(A, 100 * eps, d)
             rel = self.tol if self.tol is not None else 1000 * eps
             corr = _project_enumerate(xb, self._ops, rel * xb.norm(dim=-1))
