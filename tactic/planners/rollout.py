@@ -65,6 +65,8 @@ class KinematicRollout:
         """
         forces = state.get(keys.TACTILE)
         idx = torch.nonzero(forces > self.f_min).flatten()
+        if idx.numel() == 0:
+            return idx, self.robot.q_min.new_zeros(0, 3)
         shared = state.get(keys.PLAN_CONTACT_IDX, None)  # the planner's, at the same q_t
         if shared is not None and torch.equal(shared, idx):
             return idx, state.get(keys.PLAN_CONTACT_NORMAL).to(self.robot.q_min)
