@@ -138,6 +138,17 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
         assert f"| {label} | 1 |" in report
         assert (out / "episodes" / label / "5.json").exists()
     assert "| tactic | " in report.split("## Cost of the run")[1]
+    # the docs' tables beside the paper's numbers come from the same per-episode files
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "suite_tables.py"
+    spec = importlib.util.spec_from_file_location("suite_tables", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    md = mod.tables(out, episodes=2)
+    assert md.count("### ") == 7 and "| tactic-notac | 1 |" in md and "87.2" in md
+    assert "Missing: " in md and "tactic (1 episodes)" in md
     for name in (
         "tactic-l",
         "tactic-k",

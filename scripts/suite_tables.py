@@ -1,0 +1,134 @@
+"""Markdown tables of a ``tactic eval --suite maze-ablations`` run beside the paper's numbers.
+
+    python scripts/suite_tables.py runs/suite30            # prints markdown
+    python scripts/suite_tables.py runs/suite30 --out docs/suite_tables.md
+
+Reads the per-episode JSON files (so it also summarises a run still in progress) and
+prints, per paper table, our mean +- std (SR with a bootstrap 95% interval, FV with a
+bootstrap 95% interval of the mean) next to the values the paper reports, plus the cost of
+the run (control steps per second per worker). Missing episodes are counted and named.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from tactic.eval.metrics import summarize
+
+# The paper's simulation tables (3D Maze; SR %, TTC s, FV steps, jerk); None = not reported
+PAPER = {
+    "representation": {
+        "tactic-notacnomask": dict(sr=63.5, ttc="20.3 ± 4.7", fv="84.4 ± 53.9"),
+        "tactic-notac": dict(sr=72.1, ttc="23.8 ± 8.5", fv="55.1 ± 56.7"),
+        "tactic": dict(sr=87.2, ttc="22.4 ± 8.1", fv="39.0 ± 55.9"),
+    },
+    "sampling": {
+        "tactic-nocasa": dict(fv="111.9 ± 71.2", jerk="5.87 ± 2.98"),
+        "tactic": dict(fv="39.0 ± 55.9", jerk="2.83 ± 3.23"),
+    },
+    "rollouts": {
+        "tactic-l": dict(sr=64.1, ttc="47.9 ± 13.4", fv="108.3 ± 41.4"),
+        "tactic-k": dict(sr=43.6, ttc="71.8 ± 4.3", fv="79.9 ± 38.2"),
+        "tactic": dict(sr=87.2, ttc="22.4 ± 8.1", fv="39.0 ± 55.9"),
+    },
+    "qp": {
+        "tactic-noqp": dict(fv="84.3 ± 39.8"),
+        "tactic": dict(fv="50.0 ± 20.1"),
+    },
+    "value": {
+        "tactic-novalue": dict(sr=20.0),  # 2/10
+        "tactic": dict(sr=60.0),  # 6/10
+    },
+    "dynamic": {"tactic-k@maze-dynamic": {}, "tactic@maze-dynamic": {}},
+}
+
+TITLES = {
+    "representation": "Contact-centric representation (paper Tab. modality ablation)",
+    "sampling": "Contact-aware sampling (paper Tab. contact-aware results)",
+    "rollouts": "Latent / kinematic / hybrid rollouts (paper Tab. hybrid)",
+    "qp": "Safety QP (paper appendix Tab. QP ablation; its FV is from multi-contact trials)",
+    "value": "Terminal value function (paper appendix: SR over 10 trials)",
+    "dynamic": "Dynamic Maze (moving poles; the paper reports no simulated table for it)",
+}
+
+
+def load_rows(run: Path) -> dict[str, list[dict]]:
+    rows: dict[str, list[dict]] = {}
+    for f in sorted((run / "episodes").glob("*/*.json")):
+        rows.setdefault(f.parent.name, []).append(json.loads(f.read_text()))
+    return rows
+
+
+def _fmt(m: float, s: float, nd: int = 1) -> str:
+    return "-" if m != m else f"{m:.{nd}f} ± {s:.{nd}f}"
+
+
+def tables(run: Path, episodes: int | None = None) -> str:
+    rows = load_rows(run)
+    summary = {k: summarize(v) for k, v in rows.items()}
+    out = []
+    for key, paper in PAPER.items():
+        out += [f"### {TITLES[key]}", ""]
+        out += [
+            "| variant | episodes | SR % [95% CI] | TTC (s) | FV (steps) [95% CI of mean] "
+            "| jerk (rad/s^3) | paper SR / TTC / FV / jerk |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, p in paper.items():
+            s = summary.get(name)
+            ref = " / ".join(str(p.get(k, "-")) for k in ("sr", "ttc", "fv", "jerk"))
+            if s is None:
+                out.append(f"| {name} | 0 | not run | | | | {ref} |")
+                continue
+            lo, hi = s["sr_ci95"]
+            flo, fhi = s["fv_ci95"]
+            out.append(
+                f"| {name} | {s['episodes']} | {s['sr']:.1f} [{lo:.0f}, {hi:.0f}] | "
+                f"{_fmt(s['ttc_mean'], s['ttc_std'])} | {_fmt(s['fv_mean'], s['fv_std'])} "
+                f"[{flo:.1f}, {fhi:.1f}] | {_fmt(s['jerk_mean'], s['jerk_std'])} | {ref} |"
+            )
+        out.append("")
+    out += [
+        "### Cost of the run",
+        "",
+        "| variant | episodes | steps/s per worker | episode time (min, summed) | "
+        "median planner call (ms) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, s in summary.items():
+        if "steps_per_s" in s:
+            out.append(
+                f"| {name} | {s['episodes']} | {s['steps_per_s']:.1f} | {s['wall_s'] / 60:.1f} "
+                f"| {s['plan_ms_median']:.1f} |"
+            )
+    if episodes:
+        short = {k: episodes - len(v) for k, v in rows.items() if len(v) < episodes}
+        missing = [k for p in PAPER.values() for k in p if k not in rows]
+        if short or missing:
+            out += [
+                "",
+                "Missing: "
+                + ", ".join(
+                    [f"{k} ({n} episodes)" for k, n in short.items()]
+                    + [f"{k} (all)" for k in dict.fromkeys(missing)]
+                ),
+            ]
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run", type=Path)
+    p.add_argument("--episodes", type=int, default=30, help="episodes expected per variant")
+    p.add_argument("--out", type=Path, default=None)
+    a = p.parse_args()
+    text = tables(a.run, a.episodes)
+    if a.out:
+        a.out.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
