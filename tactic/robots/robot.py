@@ -426,8 +426,10 @@ class Robot(torch.nn.Module):
         configuration a tensor program is all per-op overhead (about 80 ops), NumPy on 3 x 3
         arrays is several times faster. Same math as the batched path (tested equal).
         """
-        link, pos, nrm, dep = (t.detach().cpu().double().numpy() for t in self._select(idx))
-        fixed = self._fixed_np()
+        fixed, link, pos, nrm, dep = self._numpy_buffers()
+        if idx is not None:
+            sel = np.asarray(idx.tolist() if isinstance(idx, torch.Tensor) else idx, np.int64)
+            link, pos, nrm, dep = link[sel], pos[sel], nrm[sel], dep[sel]
         qn = q.detach().cpu().double().numpy()
         c, s = np.cos(qn), np.sin(qn)
         R, p = np.eye(3), np.zeros(3)
@@ -441,20 +443,23 @@ class Robot(torch.nn.Module):
             rots.append(R)
             origins.append(p)
         rots, origins = np.stack(rots), np.stack(origins)  # (n, 3, 3), (n, 3)
-        li = link.astype(np.int64)
-        pk = np.einsum("kij,kj->ki", rots[li], pos) + origins[li]  # (K, 3)
-        nk = np.einsum("kij,kj->ki", rots[li], nrm)
+        pk = np.einsum("kij,kj->ki", rots[link], pos) + origins[link]  # (K, 3)
+        nk = np.einsum("kij,kj->ki", rots[link], nrm)
         z = rots[:, :, 2]  # (n, 3)
         cols = np.cross(z[None], pk[:, None] - origins[None]) * dep[..., None]  # (K, n, 3)
         like = self._fixed
         out = (pk, nk, cols.transpose(0, 2, 1))
         return tuple(torch.from_numpy(np.ascontiguousarray(a)).to(like) for a in out)
 
-    def _fixed_np(self) -> np.ndarray:
-        cache = getattr(self, "_fixed_np_cache", None)
+    def _numpy_buffers(self) -> tuple[np.ndarray, ...]:
+        """float64 NumPy copies of the chain and layout buffers (refreshed after ``.to()``)."""
+        cache = getattr(self, "_np_cache", None)
         if cache is None or cache[0] is not self._fixed:
-            cache = (self._fixed, self._fixed.detach().cpu().double().numpy())
-            self._fixed_np_cache = cache
+            bufs = (self._fixed, self.taxel_pos_local, self.taxel_normal_local, self._taxel_dep)
+            f, pos, nrm, dep = (t.detach().cpu().double().numpy() for t in bufs)
+            link = self.taxel_link.detach().cpu().numpy().astype(np.int64)
+            cache = (self._fixed, (f, link, pos, nrm, dep))
+            self._np_cache = cache
         return cache[1]
 
     def normal_jacobians(self, q: torch.Tensor, idx=None, normals=None) -> torch.Tensor:
