@@ -15,6 +15,8 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
 from tactic.eval.metrics import summarize
 
 # The paper's simulation tables (3D Maze; SR %, TTC s, FV steps, jerk); None = not reported
@@ -61,6 +63,18 @@ def load_rows(run: Path) -> dict[str, list[dict]]:
     return rows
 
 
+def paired_difference(a: list[dict], b: list[dict], key: str, n_boot: int = 4000, seed: int = 0):
+    """Mean of ``a - b`` over the seeds both ran, with a paired bootstrap 95% interval."""
+    rb = {r["seed"]: float(r[key]) for r in b}
+    d = np.array([float(r[key]) - rb[r["seed"]] for r in a if r["seed"] in rb])
+    if d.size == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    rng = np.random.default_rng(seed)
+    boots = d[rng.integers(0, d.size, (n_boot, d.size))].mean(1)
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    return float(d.mean()), float(lo), float(hi), int(d.size)
+
+
 def _fmt(m: float, s: float, nd: int = 1) -> str:
     return "-" if m != m else f"{m:.{nd}f} ± {s:.{nd}f}"
 
@@ -90,6 +104,19 @@ def tables(run: Path, episodes: int | None = None) -> str:
                 f"[{flo:.1f}, {fhi:.1f}] | {_fmt(s['jerk_mean'], s['jerk_std'])} | {ref} |"
             )
         out.append("")
+        others = [n for n in paper if n != "tactic" and n in rows]
+        if "tactic" in rows and others and key != "dynamic":
+            out.append("Paired by seed against `tactic` (variant minus tactic, 95% bootstrap):")
+            out.append("")
+            for name in others:
+                sr = paired_difference(rows[name], rows["tactic"], "success")
+                fv = paired_difference(rows[name], rows["tactic"], "fv")
+                out.append(
+                    f"- {name}: SR {100 * sr[0]:+.1f} points [{100 * sr[1]:+.1f}, "
+                    f"{100 * sr[2]:+.1f}], FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}] "
+                    f"over {sr[3]} seeds"
+                )
+            out.append("")
     out += [
         "### Cost of the run",
         "",
