@@ -1,7 +1,7 @@
 """Markdown tables of a ``tactic eval --suite maze-ablations`` run beside the paper's numbers.
 
     python scripts/suite_tables.py runs/suite30            # prints markdown
-    python scripts/suite_tables.py runs/suite30 --out docs/suite_tables.md
+    python scripts/suite_tables.py runs/suite30 --out docs/suite_tables.md --figure x.png
 
 Reads the per-episode JSON files (so it also summarises a run still in progress) and
 prints, per paper table, our mean +- std (SR with a bootstrap 95% interval, FV with a
@@ -145,13 +145,47 @@ def tables(run: Path, episodes: int | None = None) -> str:
     return "\n".join(out) + "\n"
 
 
+def figure(run: Path, out: Path) -> Path:
+    """Bar chart: SR (bootstrap 95% interval) and mean FV (95% interval) per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = load_rows(run)
+    order = [n for n in dict.fromkeys(k for p in PAPER.values() for k in p) if n in rows]
+    summ = [summarize(rows[n]) for n in order]
+    x = np.arange(len(order))
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4))
+    for a, key, ci, label in (
+        (ax[0], "sr", "sr_ci95", "success rate (%)"),
+        (ax[1], "fv_mean", "fv_ci95", "force violations per episode (steps)"),
+    ):
+        m = np.array([s[key] for s in summ])
+        lo = np.array([s[ci][0] for s in summ])
+        hi = np.array([s[ci][1] for s in summ])
+        colors = ["tab:red" if n == "tactic" else "tab:blue" for n in order]
+        a.bar(x, m, yerr=[m - lo, hi - m], color=colors, capsize=3)
+        a.set_xticks(x, order, rotation=40, ha="right", fontsize=8)
+        a.set_ylabel(label)
+    n = max(s["episodes"] for s in summ) if summ else 0
+    fig.suptitle(f"{run.name}: {n} seeds per variant, 95% bootstrap intervals")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", type=Path)
     p.add_argument("--episodes", type=int, default=30, help="episodes expected per variant")
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--figure", type=Path, default=None, help="also write a bar chart (png)")
     a = p.parse_args()
     text = tables(a.run, a.episodes)
+    if a.figure:
+        figure(a.run, a.figure)
     if a.out:
         a.out.write_text(text)
     print(text)

@@ -149,6 +149,7 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
     md = mod.tables(out, episodes=2)
     assert md.count("### ") == 7 and "| tactic-notac | 1 |" in md and "87.2" in md
     assert "Missing: " in md and "tactic (1 episodes)" in md
+    assert mod.figure(out, tmp_path / "suite.png").stat().st_size > 1000
     for name in (
         "tactic-l",
         "tactic-k",
