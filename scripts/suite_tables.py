@@ -111,10 +111,11 @@ def tables(run: Path, episodes: int | None = None) -> str:
             for name in others:
                 sr = paired_difference(rows[name], rows["tactic"], "success")
                 fv = paired_difference(rows[name], rows["tactic"], "fv")
+                jk = paired_difference(rows[name], rows["tactic"], "jerk")
                 out.append(
                     f"- {name}: SR {100 * sr[0]:+.1f} points [{100 * sr[1]:+.1f}, "
-                    f"{100 * sr[2]:+.1f}], FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}] "
-                    f"over {sr[3]} seeds"
+                    f"{100 * sr[2]:+.1f}], FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}], "
+                    f"jerk {jk[0]:+.1f} [{jk[1]:+.1f}, {jk[2]:+.1f}] over {sr[3]} seeds"
                 )
             out.append("")
     out += [
