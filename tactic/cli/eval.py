@@ -2,12 +2,15 @@
 
     tactic eval --task maze --controller tactic-k --episodes 20 --seed 0 --out runs/x
     tactic eval --controller tactic-k tactic-k-nocasa --episodes 20 --out runs/ablate
-    tactic eval --suite maze-ablations --episodes 30 --out runs/suite   # paper's study
+    tactic eval --suite maze-ablations --episodes 30 --workers 2 --out runs/suite  # paper's study
 
-Writes to ``--out``: ``results.json`` (summary per controller), ``episodes.csv`` (one row
-per episode), ``episodes/<controller>/<seed>.json`` (resumable: finished episodes are not
-rerun), a force / goal-distance plot of the first episode per controller and, with
-``--video``, an mp4 of it with the taxel-force overlay. Prints a markdown table.
+Writes to ``--out``: ``results.json`` (summary per controller, with steps/s), ``episodes.csv``
+(one row per episode), ``episodes/<controller>/<seed>.json`` (resumable: finished episodes
+are not rerun, so a stopped run continues where it was), a force / goal-distance plot of the
+first episode per controller and, with ``--video``, an mp4 of it with the taxel-force
+overlay; suites also write ``report.md`` (a table per paper table and the cost of the run).
+``--workers N`` runs episodes in N spawned processes (each with ``--threads`` torch
+threads); results equal a serial run's. Prints a markdown table.
 """
 
 from __future__ import annotations
