@@ -2,6 +2,8 @@
 
     python scripts/suite_tables.py runs/suite30            # prints markdown
     python scripts/suite_tables.py runs/suite30 --out docs/suite_tables.md --figure x.png
+    python scripts/suite_tables.py runs/suite30 --seeds 0 29      # the suite's own seeds
+    python scripts/suite_tables.py runs/suite30 --only tactic tactic-k   # some variants
 
 Reads the per-episode JSON files (so it also summarises a run still in progress) and
 prints, per paper table, our mean +- std (SR with a bootstrap 95% interval, FV with a
@@ -56,10 +58,17 @@ TITLES = {
 }
 
 
-def load_rows(run: Path) -> dict[str, list[dict]]:
+def load_rows(
+    run: Path, seeds: tuple[int, int] | None = None, only: list[str] | None = None
+) -> dict[str, list[dict]]:
+    """Episode rows per variant label; ``seeds`` (first, last) and ``only`` filter them."""
     rows: dict[str, list[dict]] = {}
     for f in sorted((run / "episodes").glob("*/*.json")):
-        rows.setdefault(f.parent.name, []).append(json.loads(f.read_text()))
+        if only is not None and f.parent.name not in only:
+            continue
+        r = json.loads(f.read_text())
+        if seeds is None or seeds[0] <= r["seed"] <= seeds[1]:
+            rows.setdefault(f.parent.name, []).append(r)
     return rows
 
 
@@ -79,11 +88,20 @@ def _fmt(m: float, s: float, nd: int = 1) -> str:
     return "-" if m != m else f"{m:.{nd}f} ± {s:.{nd}f}"
 
 
-def tables(run: Path, episodes: int | None = None) -> str:
-    rows = load_rows(run)
+def tables(
+    run: Path,
+    episodes: int | None = None,
+    seeds: tuple[int, int] | None = None,
+    only: list[str] | None = None,
+) -> str:
+    rows = load_rows(run, seeds, only)
     summary = {k: summarize(v) for k, v in rows.items()}
     out = []
     for key, paper in PAPER.items():
+        if only is not None:
+            paper = {k: v for k, v in paper.items() if k in only}
+            if len(paper) < 2:
+                continue
         out += [f"### {TITLES[key]}", ""]
         out += [
             "| variant | episodes | SR % [95% CI] | TTC (s) | FV (steps) [95% CI of mean] "
@@ -131,7 +149,7 @@ def tables(run: Path, episodes: int | None = None) -> str:
                 f"| {name} | {s['episodes']} | {s['steps_per_s']:.1f} | {s['wall_s'] / 60:.1f} "
                 f"| {s['plan_ms_median']:.1f} |"
             )
-    if episodes:
+    if episodes and only is None:
         short = {k: episodes - len(v) for k, v in rows.items() if len(v) < episodes}
         missing = [k for p in PAPER.values() for k in p if k not in rows]
         if short or missing:
@@ -146,14 +164,14 @@ def tables(run: Path, episodes: int | None = None) -> str:
     return "\n".join(out) + "\n"
 
 
-def figure(run: Path, out: Path) -> Path:
+def figure(run: Path, out: Path, seeds: tuple[int, int] | None = None) -> Path:
     """Bar chart: SR (bootstrap 95% interval) and mean FV (95% interval) per variant."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = load_rows(run)
+    rows = load_rows(run, seeds)
     order = [n for n in dict.fromkeys(k for p in PAPER.values() for k in p) if n in rows]
     summ = [summarize(rows[n]) for n in order]
     x = np.arange(len(order))
@@ -183,10 +201,13 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=30, help="episodes expected per variant")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--figure", type=Path, default=None, help="also write a bar chart (png)")
+    p.add_argument("--seeds", type=int, nargs=2, default=None, help="first and last seed to use")
+    p.add_argument("--only", nargs="+", default=None, help="these variants only")
     a = p.parse_args()
-    text = tables(a.run, a.episodes)
+    seeds = tuple(a.seeds) if a.seeds else None
+    text = tables(a.run, a.episodes, seeds, a.only)
     if a.figure:
-        figure(a.run, a.figure)
+        figure(a.run, a.figure, seeds)
     if a.out:
         a.out.write_text(text)
     print(text)
