@@ -171,6 +171,8 @@ def figure(run: Path, out: Path, seeds: tuple[int, int] | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from tactic.viz import save_figure
+
     rows = load_rows(run, seeds)
     order = [n for n in dict.fromkeys(k for p in PAPER.values() for k in p) if n in rows]
     summ = [summarize(rows[n]) for n in order]
@@ -189,10 +191,7 @@ def figure(run: Path, out: Path, seeds: tuple[int, int] | None = None) -> Path:
         a.set_ylabel(label)
     n = max(s["episodes"] for s in summ) if summ else 0
     fig.suptitle(f"{run.name}: {n} seeds per variant, 95% bootstrap intervals")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def main() -> None:

@@ -524,6 +524,8 @@ def plot_fit(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from tactic.viz import save_figure
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     d_mm = samples["compression"] * 1e3
@@ -542,10 +544,7 @@ def plot_fit(
     ax.set_title(f"Maze pushes: {result['n_pushes']} pushes, {result['n']} samples")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=None)
 
 
 __all__ = [

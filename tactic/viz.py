@@ -19,6 +19,16 @@ def _plt():
     return plt
 
 
+def save_figure(fig, path, dpi: int | None = 110) -> Path:
+    """Lay out, write (creating the folder) and close a matplotlib figure; returns the path."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    _plt().close(fig)
+    return path
+
+
 def observation_panel(
     td: TensorDictBase,
     out: str | Path,
@@ -78,9 +88,4 @@ def observation_panel(
     ax[4].set_ylim(0, max(1.0, float(forces.max()) * 1.2, (f_safe or 0) * 1.1))
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -82,6 +82,8 @@ def plot_info(store: EpisodeStore, path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from tactic.viz import save_figure
+
     dt = store.meta["control"]["dt_s"]
     fig, ax = plt.subplots(1, 3, figsize=(14, 4))
     colours = {"expert": "tab:blue", "random": "tab:orange"}
@@ -105,9 +107,4 @@ def plot_info(store: EpisodeStore, path: str | Path) -> Path:
     for a in ax[:2]:
         a.legend()
     fig.suptitle(str(store.root))
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

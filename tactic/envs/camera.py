@@ -68,11 +68,9 @@ class Camera:
         if ctx is None or not hasattr(r, "_scene") or not hasattr(r, "_rect"):
             return self.render_reference(data, rgb)  # a mujoco without these internals
         out = {}
+        r.update_scene(data, camera=self.camera, scene_option=self._opt)
         if rgb:
-            r.update_scene(data, camera=self.camera, scene_option=self._opt)
             out["rgb"] = r.render().copy()
-        else:
-            r.update_scene(data, camera=self.camera, scene_option=self._opt)
         scene, rect = r._scene, r._rect
         flags = scene.flags.copy()
         scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True

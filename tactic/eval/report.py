@@ -47,6 +47,8 @@ def plot_episode(arrays: dict, dt: float, f_safe: float, out: Path, title: str =
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from tactic.viz import save_figure
+
     f = arrays["forces"]
     t = np.arange(len(f)) * dt
     fig, ax = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
@@ -60,10 +62,7 @@ def plot_episode(arrays: dict, dt: float, f_safe: float, out: Path, title: str =
     ax[1].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def write_video(

@@ -202,4 +202,4 @@ class _PredictorOnly:
         self.context, self.latent_dim = wm.context, wm.latent_dim
 
     def rollout(self, z, u, u0=None):
-        return self.wm._rollout(self.predictor.step, z, u, u0)
+        return self.wm._rollout(self.predictor.rollout, z, u, u0)

@@ -31,7 +31,7 @@ from tactic.models.losses import (
     f1_from_histogram,
     latent_sq_error,
 )
-from tactic.models.predictor import DraftPredictor, sliding_window_rollout
+from tactic.models.predictor import DraftPredictor
 from tactic.models.world_model import (
     CHECKPOINT_FORMAT,
     WorldModel,
@@ -119,7 +119,7 @@ class DraftWorldModel(pl.LightningModule):
         self, z_context: Tensor, actions: Tensor, context_actions: Tensor | None = None
     ) -> Tensor:
         """Draft rollout, same contract as :meth:`WorldModel.rollout`: (N, H, d_z)."""
-        return self.full._rollout(self.draft.step, z_context, actions, context_actions)
+        return self.full._rollout(self.draft.rollout, z_context, actions, context_actions)
 
     # ------------------------------------------------------------------ training
     def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
@@ -155,8 +155,8 @@ class DraftWorldModel(pl.LightningModule):
         B = batch.batch_size[0]
         self.log_dict({f"val/{k}": out[k] for k in ("loss", "imitation", "gt")}, batch_size=B)
         z, c, L = out["z"], out["c"], self.full.context
-        draft = sliding_window_rollout(self.draft.step, z[:, :L], c[:, :-1])  # (B, H, d)
-        full = sliding_window_rollout(self.full.predictor.step, z[:, :L], c[:, :-1])
+        draft = self.draft.rollout(z[:, :L], c[:, :-1])  # (B, H, d)
+        full = self.full.predictor.rollout(z[:, :L], c[:, :-1])
         e_gt = latent_sq_error(draft, z[:, L:]).mean(0)  # (H,)
         e_full = latent_sq_error(draft, full).mean(0)
         one_step = (draft[:, 0] - z[:, L]).norm(dim=-1)  # e_t of the draft-error safeguard

@@ -172,11 +172,7 @@ class LatentPredictor(nn.Module):
 
         Output (N, l, d_z); token j predicts z_{j+1} from tokens <= j.
         """
-        l = z.shape[1]
-        if l > self.context:
-            raise ValueError(
-                f"window of {l} latents exceeds the predictor context L={self.context}"
-            )
+        l = self._check_window(z.shape[1])
         x = self.inp(z) + self.pos[:, :l]
         mask = self.causal_mask[:l, :l]
         for blk in self.blocks:
@@ -185,16 +181,19 @@ class LatentPredictor(nn.Module):
         out = self.out(modulate(self.norm(x), sh, sc))
         return z + out if self.predict_delta else out
 
+    def _check_window(self, l: int) -> int:
+        if l > self.context:
+            raise ValueError(
+                f"window of {l} latents exceeds the predictor context L={self.context}"
+            )
+        return l
+
     def step(self, z: Tensor, c: Tensor) -> Tensor:
         """One step of F_l: window (N, l, d_z), (N, l, d_a) -> z_hat_{t+1} (N, d_z).
 
         Equals ``self(z, c)[:, -1]``; computes only what the last token's output needs.
         """
-        l = z.shape[1]
-        if l > self.context:
-            raise ValueError(
-                f"window of {l} latents exceeds the predictor context L={self.context}"
-            )
+        l = self._check_window(z.shape[1])
         return self._step_tokens(self.inp(z) + self.pos[:, :l], z[:, -1], c)
 
     def _step_tokens(self, x: Tensor, z_last: Tensor, c: Tensor) -> Tensor:
@@ -218,10 +217,7 @@ class LatentPredictor(nn.Module):
         H = c.shape[1] - L + 1
         if H < 1:
             raise ValueError(f"need at least L={L} action embeddings, got {c.shape[1]}")
-        if L > self.context:
-            raise ValueError(
-                f"window of {L} latents exceeds the predictor context L={self.context}"
-            )
+        self._check_window(L)
         proj, z_last, out = self.inp(z_context), z_context[:, -1], []
         for i in range(H):
             z_last = self._step_tokens(proj + self.pos[:, :L], z_last, c[:, i : i + L])
@@ -253,6 +249,10 @@ class DraftPredictor(nn.Module):
         if z.shape[1] != self.context:
             raise ValueError(f"the draft predictor needs a window of L={self.context} latents")
         return z[:, -1] + self.net(torch.cat([z, c], dim=-1).flatten(1))
+
+    def rollout(self, z_context: Tensor, c: Tensor) -> Tensor:
+        """:func:`sliding_window_rollout` of :meth:`step` (same contract as the full one's)."""
+        return sliding_window_rollout(self.step, z_context, c)
 
 
 def sliding_window_rollout(step: StepFn, z_context: Tensor, c: Tensor) -> Tensor:

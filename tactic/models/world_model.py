@@ -62,7 +62,7 @@ from tactic.models.losses import (
     latent_sq_error,
     variance_hinge,
 )
-from tactic.models.predictor import ActionEncoder, LatentPredictor, sliding_window_rollout
+from tactic.models.predictor import ActionEncoder, LatentPredictor
 
 log = logging.getLogger(__name__)
 
@@ -336,17 +336,15 @@ class WorldModel(pl.LightningModule):
         Returns:
             (N, H, d_z) predicted latents z_hat_{t+1..t+H}.
         """
-        return self._rollout(self.predictor.step, z_context, actions, context_actions)
+        return self._rollout(self.predictor.rollout, z_context, actions, context_actions)
 
-    def _rollout(self, step, z_context: Tensor, actions: Tensor, context_actions: Tensor | None):
+    def _rollout(self, roll, z_context: Tensor, actions: Tensor, context_actions: Tensor | None):
+        """Shared set-up of the rollouts: ``roll(z (N, L, d_z), c (N, L-1+H, d_a))``."""
         N, L = actions.shape[0], z_context.shape[1]
         if context_actions is None:
             context_actions = self.action_encoder.mean.expand(1, L - 1, -1)
         u = torch.cat([context_actions.expand(N, L - 1, -1), actions], dim=1)
-        z, c = z_context.expand(N, -1, -1), self.embed_actions(u)
-        if step == self.predictor.step:  # the full predictor's own rollout reuses projections
-            return self.predictor.rollout(z, c)
-        return sliding_window_rollout(step, z, c)
+        return roll(z_context.expand(N, -1, -1), self.embed_actions(u))
 
     def decode_contacts(self, z: Tensor) -> Tensor:
         """Per-taxel contact probabilities (..., n_taxels) from latents (..., d_z)."""
@@ -414,7 +412,7 @@ class WorldModel(pl.LightningModule):
         z, c, labels = t["z"], t["c"], t["labels"]
         L = self.hparams.context
         # open-loop rollout from the first L latents, as the planner uses the model
-        z_hat = sliding_window_rollout(self.predictor.step, z[:, :L], c[:, :-1])  # (B, H, d)
+        z_hat = self.predictor.rollout(z[:, :L], c[:, :-1])  # (B, H, d)
         self._horizon_metrics("val", batch, z, z_hat, labels)
         flat = z.detach().flatten(0, 1).double()  # variance over the whole validation set
         self._acc("val/z_sum", flat.sum(0))

@@ -225,10 +225,9 @@ class MPPI:
 
     def _contact_jn(self, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Active taxels (K,) and their normal Jacobian rows (K, n) at q_t."""
-        idx = state.get(keys.PLAN_CONTACT_IDX, None)
-        if idx is None:  # sample() called without prepare()
-            return self._contact_jn(self.prepare(state))
-        return idx, state.get(keys.PLAN_CONTACT_JN).to(self.mu)
+        if state.get(keys.PLAN_CONTACT_IDX, None) is None:  # sample() without prepare()
+            state = self.prepare(state)
+        return state.get(keys.PLAN_CONTACT_IDX), state.get(keys.PLAN_CONTACT_JN).to(self.mu)
 
     def total_cost(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
         """Discounted per-step cost plus the terminal term, (N,)."""

@@ -309,10 +309,10 @@ class SafetyQP:
     """The safety projection for one set of constraint rows, reusable within a control step.
 
     ``SafetyQP(A)(d, mu)`` solves, per sample, ``argmin_y ||y - d||^2  s.t.  A (mu + y) >= 0``
-    (see :func:`safety_projection`). Building it computes the ``2^K`` active-set operators
-    once (an SVD per subset, in float64); every call then costs one GEMM per chunk of
-    violating samples, so the planner projects its particles and its executed action with
-    one set-up.
+    (see :func:`safety_projection`). The ``2^K`` active-set operators (one batched SVD over
+    the subsets, in float64) are built on the first call and kept; every call then costs two
+    GEMMs and a gather per chunk of violating samples, so the planner projects its particles
+    and its executed action with one set-up.
 
     Args:
         A: (K, n) constraint rows ``J_viol``, oriented so ``A u > 0`` is separation.
@@ -392,9 +392,7 @@ def safety_projection(
         y: (..., n) projected perturbations, same dtype/device as ``d``.
         modified: (...) bool, samples that violated a constraint and were projected.
     """
-    _check_finite(perturbations=d, mu=mu, J_viol=A)
-    if A.ndim != 2 or A.shape[-1] != d.shape[-1]:
-        raise ValueError(f"A must be (K, {d.shape[-1]}), got {tuple(A.shape)}")
+    _check_finite(perturbations=d, mu=mu, J_viol=A)  # one host sync for all three
     return SafetyQP(A, max_enum=max_enum, tol=tol, check=False)(d, mu, check=False)
 
 

@@ -252,16 +252,20 @@ class Robot(torch.nn.Module):
         R_ee = torch.matmul(off[:3, :3].T, R)
         return p_ee.T.reshape(*shp, 3), R_ee.permute(2, 0, 1).reshape(*shp, 3, 3)
 
-    def _taxels_soa(self, rots, origins, link, pos, nrm):
-        """Taxel centres and outward normals (K, 3, B) from batch-last link frames."""
-        used = sorted(set(link.tolist()))
+    def _taxel_frames_soa(self, q: torch.Tensor, idx):
+        """One batch-last FK pass for taxels ``idx``: link rotations (list of (3, 3, B)),
+        taxel centres and outward normals (K, 3, B), joint axes and origins (n, 3, B), and
+        the (K, n) joint-dependency mask."""
+        link, pos, nrm, dep = self._select(idx)
+        rots, origins, axes = self._chain(q, keep=True)
+        used = sorted(set(link.tolist()))  # links carrying the selected taxels
         where = {l_: i for i, l_ in enumerate(used)}
         sel = torch.tensor([where[l_] for l_ in link.tolist()], device=link.device)
         Rk = torch.stack([rots[l_] for l_ in used], 0)[sel]  # (K, 3, 3, B)
         ok = torch.stack([origins[l_] for l_ in used], 0)[sel]  # (K, 3, B)
         pk = (Rk * pos[:, None, :, None]).sum(2) + ok
         nk = (Rk * nrm[:, None, :, None]).sum(2)
-        return pk, nk
+        return rots, pk, nk, torch.stack(axes, 0), torch.stack(origins, 0), dep
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         rots, origins = [], []
@@ -320,18 +324,15 @@ class Robot(torch.nn.Module):
         if not self._z_axes:
             return self._planning_kinematics_general(q, idx, normals)
         self._check(q)
-        link, pos, nrm, dep = self._select(idx)
-        shp, K = q.shape[:-1], len(link)
-        rots, origins, axes = self._chain(q, keep=True)
-        p_ee, R_ee = self._ee_soa(rots[-1], origins[-1], shp)
-        pk, n_out = self._taxels_soa(rots, origins, link, pos, nrm)  # (K, 3, B)
+        shp, K = q.shape[:-1], len(idx)
+        rots, pk, n_out, z, o, dep = self._taxel_frames_soa(q, idx)
+        p_ee, R_ee = self._ee_soa(rots[-1], o[-1], shp)
         if normals is None:
             n_c = -n_out
         elif normals.ndim == 2:  # frozen for the whole batch
             n_c = normals[:, :, None]  # (K, 3, 1)
         else:
             n_c = normals.expand(*shp, K, 3).reshape(-1, K, 3).permute(1, 2, 0)  # (K, 3, B)
-        z, o = torch.stack(axes, 0), torch.stack(origins, 0)  # (n, 3, B)
         # n_k . (z_j x (p_k - o_j)) = z_j . (p_k x n_k) + n_k . (o_j x z_j): no (K, n) cross
         w = _cross(pk, n_c, dim=1)  # (K, 3, B)
         m = _cross(o, z, dim=1)  # (n, 3, B)
@@ -340,13 +341,18 @@ class Robot(torch.nn.Module):
         return p_ee, R_ee, jn.permute(2, 0, 1).reshape(*shp, K, self.n_dof)
 
     def _planning_kinematics_general(self, q, idx, normals):
-        Rl, o = self.link_frames(q)
+        (_, n_out, J), (Rl, o) = self._taxel_kinematics_general(q, idx)
         p_ee, R_ee = self._ee_from_frames(Rl, o)
-        pk, n_out, dep = self._taxels_from_frames(Rl, o, idx)
-        n_c = -n_out if normals is None else normals
-        z = self._joint_axes_world(Rl)
-        cols = _cross(z[..., None, :, :], pk[..., :, None, :] - o[..., None, :, :])
-        return p_ee, R_ee, (cols * n_c[..., :, None, :]).sum(-1) * dep
+        n_c = -n_out if normals is None else normals.expand_as(n_out)
+        return p_ee, R_ee, (n_c[..., :, None, :] @ J)[..., 0, :]
+
+    def _taxel_kinematics_general(self, q, idx):
+        """Taxel (p, n, J) and the link frames (R, o), for any joint axes (batch-first)."""
+        R, o = self.link_frames(q)
+        p, n, dep = self._taxels_from_frames(R, o, idx)
+        z = self._joint_axes_world(R)
+        cols = _cross(z[..., None, :, :], p[..., :, None, :] - o[..., None, :, :])
+        return (p, n, (cols * dep[..., None]).transpose(-1, -2)), (R, o)
 
     def ee_jacobian(self, q: torch.Tensor) -> torch.Tensor:
         """Geometric end-effector Jacobian (..., 6, n): linear rows then angular rows."""
@@ -403,16 +409,9 @@ class Robot(torch.nn.Module):
         if q.ndim == 1 and q.device.type == "cpu" and self._z_axes:
             return self._taxel_kinematics_single(q, idx)
         if not self._z_axes:
-            R, o = self.link_frames(q)
-            p, n, dep = self._taxels_from_frames(R, o, idx)
-            z = self._joint_axes_world(R)
-            cols = _cross(z[..., None, :, :], p[..., :, None, :] - o[..., None, :, :])
-            return p, n, (cols * dep[..., None]).transpose(-1, -2)
-        link, pos, nrm, dep = self._select(idx)
-        shp, K = q.shape[:-1], len(link)
-        rots, origins, axes = self._chain(q, keep=True)
-        pk, nk = self._taxels_soa(rots, origins, link, pos, nrm)  # (K, 3, B)
-        z, o = torch.stack(axes, 0), torch.stack(origins, 0)  # (n, 3, B)
+            return self._taxel_kinematics_general(q, idx)[0]
+        _, pk, nk, z, o, dep = self._taxel_frames_soa(q, idx)
+        shp, K = q.shape[:-1], pk.shape[0]
         # column j: z_j x (p_k - o_j) = z_j x p_k + o_j x z_j, zero for joints after the link
         cols = _cross(z[None], pk[:, None], dim=2) + _cross(o, z, dim=1)[None]  # (K, n, 3, B)
         cols = cols * dep[:, :, None, None]

@@ -132,6 +132,26 @@ def test_planning_kinematics_matches_per_taxel_jacobians(robot):
         torch.testing.assert_close(R2, R)
 
 
+def test_general_axis_path_equals_the_z_axis_fast_path(robot):
+    """Robots whose joints are not all about z take the batch-first general path."""
+    import copy
+
+    general = copy.deepcopy(robot)
+    general._z_axes = False
+    q = torch.tensor(_random_q(robot, 12, seed=7)).reshape(3, 4, 7)
+    idx = torch.tensor([1, 8, 19])
+    frozen = torch.tensor([[0.0, 0.6, 0.8], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]).double()
+    for a, b in zip(robot.link_frames(q), general.link_frames(q), strict=True):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+    for a, b in zip(robot.taxel_kinematics(q, idx), general.taxel_kinematics(q, idx), strict=True):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+    for normals in (None, frozen):
+        fast = robot.planning_kinematics(q, idx, normals)
+        slow = general.planning_kinematics(q, idx, normals)
+        for a, b in zip(fast, slow, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+
+
 def test_jacobian_matches_finite_differences(robot):
     q = torch.tensor(_random_q(robot, 4, seed=3))
     J = robot.taxel_jacobians(q)
