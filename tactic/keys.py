@@ -67,6 +67,7 @@ UNSENSED_FORCE = (INFO, "unsensed_force")  # float32 (1,), contact force on unco
 # written to a shallow copy of the state; a model that does not know them ignores them)
 PLAN = "plan"
 PLAN_CONTACT_IDX = (PLAN, "contact_idx")  # int64 (K,), active taxels (force > f_min)
+PLAN_CONTACT_FORCE = (PLAN, "contact_force")  # (K,) their measured forces, N
 PLAN_CONTACT_NORMAL = (PLAN, "contact_normal")  # (K, 3) their contact normals at q_t
 PLAN_CONTACT_JN = (PLAN, "contact_jn")  # (K, n) their normal Jacobian rows n_k^T J_k(q_t)
 

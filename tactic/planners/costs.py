@@ -78,12 +78,12 @@ def spring_forces(
         (N, H, K) forces in N.
     """
     dx = (contact_jn * dq[..., None, :]).sum(-1)  # (N, H, K)
-    delta = (f0 / k_spr).clamp(0, delta_max).expand(dx.shape[0], -1)  # (N, K)
-    out = []
-    for i in range(dx.shape[1]):  # H steps; the clamp makes this a scan
-        delta = (delta - dx[:, i]).clamp(min=0)
-        out.append(delta)
-    return k_spr * torch.stack(out, 1)
+    delta0 = (f0 / k_spr).clamp(0, delta_max)  # (K,)
+    # The clamped scan delta_i = max(0, delta_{i-1} - dx_i) is a reflected random walk: with
+    # the unclamped c_i = delta_0 - sum_{l<=i} dx_l, delta_i = c_i - min(0, min_{l<=i} c_l).
+    # Three tensor ops instead of two per horizon step.
+    c = delta0 - torch.cumsum(dx, dim=1)  # (N, H, K)
+    return k_spr * (c - torch.cummin(c, dim=1).values.clamp(max=0))
 
 
 def hinge_sq(f: torch.Tensor, f_safe: float) -> torch.Tensor:
@@ -133,32 +133,47 @@ class KinematicCost:
     def terms(self, rollout: TensorDictBase, state: TensorDictBase) -> dict[str, torch.Tensor]:
         """Every weighted term, each (N, H)."""
         c = self.cfg
+        wk = c.w_kin  # folded into the scalar weights of the c_kin terms
         q = rollout.get(R_Q)
-        out = {"lim": c.w_lim * joint_limit_cost(q, self.robot.q_min, self.robot.q_max)}
+        out = {"lim": (wk * c.w_lim) * joint_limit_cost(q, self.robot.q_min, self.robot.q_max)}
         if self.self_collision is not None and c.w_coll:
-            out["coll"] = c.w_coll * self.self_collision(q)
-        if keys.GOAL_POS in state.keys(True):
-            gp = state.get(keys.GOAL_POS).to(q)
-            gr = _quat_to_matrix(state.get(keys.GOAL_QUAT).to(q))
+            out["coll"] = (wk * c.w_coll) * self.self_collision(q)
+        goal_pos = state.get(keys.GOAL_POS, None)
+        if goal_pos is not None:
+            gr = _goal_rotation(state.get(keys.GOAL_QUAT), q)
             c_pos, c_rot = ee_pose_cost(
-                rollout.get(R_EE_POS), rollout.get(R_EE_ROT), gp, gr, c.sigma_p, c.sigma_r
+                rollout.get(R_EE_POS), rollout.get(R_EE_ROT), goal_pos.to(q), gr, c.sigma_p, c.sigma_r
             )
-            out["ee_pos"] = c.w_ee_pos * c_pos
-            out["ee_rot"] = c.w_ee_rot * c_rot
-        out["u"] = c.w_u * action_cost(rollout.get(R_QD))
-        for k in list(out):
-            out[k] = c.w_kin * out[k]
+            out["ee_pos"] = (wk * c.w_ee_pos) * c_pos
+            out["ee_rot"] = (wk * c.w_ee_rot) * c_rot
+        out["u"] = (wk * c.w_u) * action_cost(rollout.get(R_QD))
         jn = rollout.get(R_CONTACT_JN)
         if jn.shape[-2] > 0:
-            f = state.get(keys.TACTILE).to(q)
-            f0 = f[f > c.f_min]
-            forces = spring_forces(jn, rollout.get(R_DQ), f0, c.k_spr, c.delta_max)
+            f0 = state.get(keys.PLAN_CONTACT_FORCE, None)  # the planner's active forces
+            if f0 is None or f0.shape[0] != jn.shape[-2]:
+                f = state.get(keys.TACTILE).to(q)
+                f0 = f[f > c.f_min]
+            forces = spring_forces(jn, rollout.get(R_DQ), f0.to(q), c.k_spr, c.delta_max)
             out["active"] = c.w_safety * hinge_sq(forces, c.f_safe)
         return out
 
     def __call__(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
         terms = self.terms(rollout, state)
         return torch.stack(list(terms.values())).sum(0)
+
+
+def _goal_rotation(quat: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """Goal rotation (3, 3) from a (4,) quaternion, built on the host (a 20-op tensor
+    program for nine numbers otherwise); batched quaternions use :func:`_quat_to_matrix`."""
+    if quat.ndim != 1:
+        return _quat_to_matrix(quat.to(like))
+    w, x, y, z = quat.tolist()
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    return torch.tensor(rows, dtype=like.dtype, device=like.device)
 
 
 def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:

@@ -23,15 +23,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
 from tactic import keys
 from tactic.planners.costs import discounted_sum
 from tactic.planners.sampling import HaltonSplineNoise, NoiseConfig
-from tactic.planners.shaping import SafetyQP, ShapingConfig, shape_perturbations
+from tactic.planners.shaping import SafetyQP, ShapingConfig, _host64, _shaping_matrix_host
 
 
 @dataclass
@@ -95,6 +97,14 @@ def update_covariance(
     return (1 - step) * cov + step * moment + kappa * eye
 
 
+class _Contacts(NamedTuple):
+    """The active contacts of one control step on the host, float64."""
+
+    idx: np.ndarray  # (K,) taxel indices, force > f_min
+    forces: np.ndarray  # (K,) N
+    jn: np.ndarray  # (K, n) normal Jacobian rows at q_t
+
+
 def _validate(name: str, t: torch.Tensor) -> None:
     if not bool(torch.isfinite(t).all()):
         raise ValueError(f"planner input {name} contains NaN or inf: {t}")
@@ -139,6 +149,7 @@ class MPPI:
             )
         )
         self.qd_max = robot.qd_max
+        self._qd_lo = -robot.qd_max
         self.stats: dict[str, float] = {}
         self.reset()
 
@@ -165,24 +176,28 @@ class MPPI:
         contacts above F_safe (the QP's solution is then clipped to the limits again, which
         keeps it inside the cone for all but the clipped components).
         """
-        c = self.cfg
-        forces = state.get(keys.TACTILE).to(self.mu)
-        L = torch.linalg.cholesky(self.cov)
-        delta = self.noise.sample(L)  # (N, H, n) rad/s
+        return self._sample(*self._prepare(state))
+
+    def _sample(self, state: TensorDictBase, contacts: _Contacts | None) -> tuple[torch.Tensor, dict]:
+        """:meth:`sample` for a prepared state and its host-side contacts.
+
+        The shaping matrix S acts on every perturbation and the noise is linear in its
+        covariance factor, so ``S delta(L) = delta(S L)``: S is folded into the factor on the
+        host and the batch is drawn once, already shaped.
+        """
+        c, sh = self.cfg, self.cfg.shaping
+        try:
+            L = np.linalg.cholesky(_host64(self.cov))
+        except np.linalg.LinAlgError as err:
+            raise FloatingPointError(f"MPPI covariance is not positive definite: {self.cov}") from err
         info: dict = {}
-        sh = c.shaping
-        contact = bool((forces > sh.f_min).any())
-        if contact:
-            idx, jn = self._contact_jn(state)  # (K,), (K, n) at q_t
-            forces = forces[idx]
-        if sh.use_shaping and contact:
-            no_qp = replace(sh, use_qp=False)
-            out = shape_perturbations(delta, self.mu, jn, forces, no_qp, check=False)
-            delta = out.delta
-            info["n_active"] = int(out.active.sum())
+        if sh.use_shaping and contacts is not None:
+            L = _shaping_matrix_host(contacts.jn, contacts.forces, sh) @ L
+            info["n_active"] = len(contacts.idx)
         elif sh.use_shaping:
             # no contact: G_force = 0, G_null = I, so S = sigma_null_eff I
-            delta = delta * (sh.sigma_null**2 + sh.sigma_min**2) ** 0.5
+            L = (sh.sigma_null**2 + sh.sigma_min**2) ** 0.5 * L
+        delta = self.noise.sample(torch.from_numpy(L).to(self.mu))  # (N, H, n) rad/s, shaped
         u = self.mu + delta
         if c.special_particles:
             u[0] = self.mu
@@ -190,44 +205,50 @@ class MPPI:
                 u[1] = self.best
         u = self._clip(u)
         self._qp = None
-        if sh.use_qp and contact:
-            viol = (forces > sh.f_min) & (forces >= sh.f_safe)
-            if bool(viol.any()):
-                self._qp = SafetyQP(jn[viol], max_enum=sh.qp_max_enum, check=False)
-                u, modified = self._project(u, self.mu)
+        if sh.use_qp and contacts is not None:
+            viol = contacts.forces >= sh.f_safe
+            if viol.any():
+                rows = contacts.jn[viol]
+                A = torch.from_numpy(rows).to(self.mu)
+                self._qp = SafetyQP(A, max_enum=sh.qp_max_enum, check=False, host_rows=rows)
+                u, modified = self._project(u)
                 info.update(n_violating=int(viol.sum()), qp_modified=int(modified.sum()))
         return u, info
 
     def prepare(self, state: TensorDictBase) -> TensorDictBase:
         """Validate ``state`` and add the kinematics of its active contacts at q_t.
 
-        The indices, contact normals and normal Jacobian rows of the taxels above ``f_min``
-        at the current configuration are computed once per step (one FK pass) and written to
-        a shallow copy of ``state`` under :data:`tactic.keys.PLAN`: shaping, the QP and the
-        rollout model's frozen normals all read them. ``state`` itself is not modified.
+        The indices, forces, contact normals and normal Jacobian rows of the taxels above
+        ``f_min`` at the current configuration are computed once per step and written to a
+        shallow copy of ``state`` under :data:`tactic.keys.PLAN`: shaping, the QP and the
+        rollout model's frozen normals all read them. One configuration's kinematics is a
+        few 3 x 3 products, so it runs in float64 NumPy on the host (one small copy of q and
+        the forces, also for CUDA states). ``state`` itself is not modified; without an
+        active contact it is returned as it is.
         """
+        return self._prepare(state)[0]
+
+    def _prepare(self, state: TensorDictBase) -> tuple[TensorDictBase, _Contacts | None]:
+        idx = state.get(keys.PLAN_CONTACT_IDX, None)
+        if idx is not None:  # prepared already
+            f, jn = state.get(keys.PLAN_CONTACT_FORCE), state.get(keys.PLAN_CONTACT_JN)
+            return state, _Contacts(idx.cpu().numpy(), _host64(f), _host64(jn))
         q, forces = state.get(keys.Q), state.get(keys.TACTILE)
-        if not bool(torch.isfinite(q).all() & torch.isfinite(forces).all()):
+        qn, fn = _host64(q), _host64(forces)
+        if not (np.isfinite(qn).all() and np.isfinite(fn).all()):
             _validate("q", q)
             _validate("forces", forces)
-        if state.get(keys.PLAN_CONTACT_IDX, None) is not None:
-            return state
-        idx = torch.nonzero(forces > self.cfg.shaping.f_min).flatten()
-        if idx.numel() == 0:
-            return state
-        _, n_out, J = self.robot.taxel_kinematics(q.to(self.mu), idx)  # (K, 3), (K, 3, n)
-        normals = -n_out  # the paper's contact normal: away from the touched object
+        active = np.flatnonzero(fn > self.cfg.shaping.f_min)
+        if active.size == 0:
+            return state, None
+        normals, jn = self.robot.contact_rows_numpy(qn, active)  # (K, 3), (K, n)
+        like = self.mu
         out = state.copy()
-        out.set(keys.PLAN_CONTACT_IDX, idx)
-        out.set(keys.PLAN_CONTACT_NORMAL, normals)
-        out.set(keys.PLAN_CONTACT_JN, (normals[:, None, :] @ J)[:, 0, :])
-        return out
-
-    def _contact_jn(self, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Active taxels (K,) and their normal Jacobian rows (K, n) at q_t."""
-        if state.get(keys.PLAN_CONTACT_IDX, None) is None:  # sample() without prepare()
-            state = self.prepare(state)
-        return state.get(keys.PLAN_CONTACT_IDX), state.get(keys.PLAN_CONTACT_JN).to(self.mu)
+        out.set(keys.PLAN_CONTACT_IDX, torch.from_numpy(active).to(like.device))
+        out.set(keys.PLAN_CONTACT_FORCE, torch.from_numpy(fn[active]).to(like))
+        out.set(keys.PLAN_CONTACT_NORMAL, torch.from_numpy(normals).to(like))
+        out.set(keys.PLAN_CONTACT_JN, torch.from_numpy(jn).to(like))
+        return out, _Contacts(active, fn[active], jn)
 
     def total_cost(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
         """Discounted per-step cost plus the terminal term, (N,)."""
@@ -244,8 +265,8 @@ class MPPI:
         """
         c = self.cfg
         t0 = time.perf_counter()
-        state = self.prepare(state)
-        u, info = self.sample(state)
+        state, contacts = self._prepare(state)
+        u, info = self._sample(state, contacts)
         t1 = time.perf_counter()
         rollout = self.model.rollout(state, u)
         t2 = time.perf_counter()
@@ -279,18 +300,17 @@ class MPPI:
         return self.mu
 
     def _clip(self, u: torch.Tensor) -> torch.Tensor:
-        return torch.maximum(torch.minimum(u, self.qd_max), -self.qd_max)
+        return torch.clamp(u, self._qd_lo, self.qd_max)
 
-    def _project(self, u: torch.Tensor, mu: torch.Tensor):
-        """Safety QP, then back inside the velocity limits by uniform scaling.
+    def _project(self, u: torch.Tensor):
+        """Safety QP on actions ``u``, then back inside the velocity limits by uniform scaling.
 
         The cone ``A u >= 0`` is closed under positive scaling, so shrinking a projected
         action until it fits the (symmetric) velocity box keeps it in the cone; clipping
         per joint would not. Returns actions and the (...) modified mask.
         """
-        y, modified = self._qp(u - mu, mu, check=False)
-        x = mu + y
-        scale = (self.qd_max / x.abs().clamp(min=1e-12)).amin(-1, keepdim=True).clamp(max=1.0)
+        x, modified = self._qp.project(u)
+        scale = (self.qd_max / x.abs().clamp_(min=1e-12)).amin(-1, keepdim=True).clamp_(max=1.0)
         return x * scale, modified
 
     def step(self, state: TensorDictBase) -> torch.Tensor:
@@ -304,6 +324,6 @@ class MPPI:
         m = self.cfg.n_execute
         actions = self._clip(mu[:m]).clone()
         if self.cfg.project_executed and self._qp is not None:
-            actions, _ = self._project(actions, torch.zeros_like(actions))
+            actions, _ = self._project(actions)
         self.shift(m)
         return actions

@@ -343,8 +343,10 @@ class HaltonSplineNoise:
 
         Args:
             scale: acceleration-noise std in rad/s^2: a float, an (n_dof,) per-dof std, or an
-                (n_dof, n_dof) lower-triangular Cholesky factor ``L`` of the covariance
-                (noise becomes ``L z``). A tensor fixes the output device and dtype.
+                (n_dof, n_dof) factor ``F`` of the covariance ``F F^T`` (noise becomes
+                ``F z``), such as its Cholesky factor; the draw is linear in ``F``, so a
+                planner folds a constant shaping matrix ``S`` in as ``F = S L``. A tensor
+                fixes the output device and dtype.
             device: output device when ``scale`` is not a tensor (default CPU).
             dtype: output dtype when ``scale`` is not a tensor (default: torch default).
 

@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -42,6 +43,7 @@ __all__ = [
     "safety_projection",
     "shape_perturbations",
     "shaping_matrix",
+    "step_shaping_matrix",
     "subset_masks",
 ]
 
@@ -175,6 +177,55 @@ def shaping_matrix(
     return sf * G_force + sn * G_null
 
 
+def step_shaping_matrix(Jn: Tensor, forces: Tensor, cfg: ShapingConfig) -> Tensor:
+    """The shaping matrix ``S`` of one control step, from all taxels' rows and forces.
+
+    The same math as :func:`force_weights`, :func:`contact_projectors` (with the active mask
+    ``f > f_min``) and :func:`shaping_matrix`, for the one (K_all, n) instance a planner
+    needs per step. Those are batched tensor programs of about 25 ops; on K x n matrices
+    that is all per-op overhead, so this computes in float64 NumPy on the host (one copy
+    each way, also for CUDA inputs) and is tested equal to them.
+
+    Args:
+        Jn: (K_all, n) normal Jacobian rows. forces: (K_all,) N.
+
+    Returns:
+        S: (n, n) in ``Jn``'s dtype and device.
+    """
+    S = _shaping_matrix_host(_host64(Jn), _host64(forces), cfg)
+    return torch.from_numpy(S).to(Jn)
+
+
+def _host64(t: Tensor) -> np.ndarray:
+    """A float64 NumPy copy of a (small) tensor on any device."""
+    return t.detach().cpu().numpy().astype(np.float64)
+
+
+def _shaping_matrix_host(jn: np.ndarray, f: np.ndarray, cfg: ShapingConfig) -> np.ndarray:
+    """:func:`step_shaping_matrix` on float64 NumPy arrays: (K_all, n), (K_all,) -> (n, n)."""
+    if not cfg.eps > 0:
+        raise ValueError(f"eps must be positive, got {cfg.eps}")
+    if not cfg.f_sat > 0:
+        raise ValueError(f"f_sat must be positive, got {cfg.f_sat}")
+    n = jn.shape[-1]
+    sf = math.sqrt(cfg.sigma_force**2 + cfg.sigma_min**2)
+    sn = math.sqrt(cfg.sigma_null**2 + cfg.sigma_min**2)
+    active = f > cfg.f_min
+    S = sn * np.eye(n)
+    if active.any():
+        w = np.sqrt(np.clip(f[active] / cfg.f_sat, 0.0, 1.0))
+        jt = w[:, None] * jn[active]  # (K, n)
+        gram = jt @ jt.T + cfg.eps * np.eye(jt.shape[0])
+        try:
+            chol = np.linalg.cholesky(gram)
+        except np.linalg.LinAlgError as err:
+            raise ValueError(f"Cholesky of Jt Jt^T + eps I failed (eps={cfg.eps})") from err
+        half = np.linalg.solve(chol, jt)  # L^-1 Jt, so G_force = half^T half
+        g_force = half.T @ half
+        S += (sf - sn) * 0.5 * (g_force + g_force.T)  # sf G + sn (I - G)
+    return S
+
+
 def apply_shaping(S: Tensor, delta: Tensor, check: bool = True) -> Tensor:
     """Shape every perturbation, ``delta_shaped[..., j, i, :] = S @ delta[..., j, i, :]``.
 
@@ -200,7 +251,7 @@ def subset_masks(k: int, device: torch.device | str | None = None) -> Tensor:
     return (s >> torch.arange(k, device=device)) & 1 == 1
 
 
-def _rowspace_bases(A: Tensor, rtol: float) -> Tensor:
+def _rowspace_bases(A: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
     """Orthonormal bases of ``row(A_s)`` for every subset ``s`` of the rows of ``A``.
 
     For subset ``s`` the equality-constrained least squares
@@ -208,68 +259,92 @@ def _rowspace_bases(A: Tensor, rtol: float) -> Tensor:
     ``Q_s = A_s^+ A_s = A_s^T (A_s A_s^T)^+ A_s = V_s^T V_s``. ``V_s`` comes from an SVD of the
     rows themselves, in float64, so duplicate, collinear or zero rows give an exact projector
     (singular values below ``rtol * sigma_max`` count as zero) and never NaN; since
-    ``||Q_s|| <= 1`` the candidates stay well conditioned in any dtype.
+    ``||Q_s|| <= 1`` the candidates stay well conditioned in any dtype. The set-up is a
+    handful of tiny float64 arrays, so it runs in NumPy (on the host for any device).
 
     Args:
-        A: (K, n) constraint rows.
+        A: (K, n) float64 constraint rows.
 
     Returns:
-        V: (2^K, r, n) float64 on ``A``'s device, ``r = min(K, n)``, unused rows zero;
-        ``V[0] = 0`` (empty set).
+        V: (R, n) the basis vectors of all subsets stacked, ``R = sum_s rank(A_s)``;
+        owner: (R,) int64, the subset each row of ``V`` belongs to. The empty set owns none.
     """
-    a = A.to(torch.float64)
-    a_s = subset_masks(a.shape[0], a.device)[..., None] * a  # (S, K, n), other rows zeroed
-    _, sv, vh = torch.linalg.svd(a_s, full_matrices=False)  # (S, r), (S, r, n)
-    keep = sv > rtol * sv[..., :1]  # (S, r); all False for the empty set
-    return vh * keep[..., None]
+    k = A.shape[0]
+    masks = (np.arange(1 << k)[:, None] >> np.arange(k)) & 1  # (S, K) bits of s
+    _, sv, vh = np.linalg.svd(masks[..., None] * A, full_matrices=False)  # (S, r), (S, r, n)
+    keep = sv > rtol * sv[:, :1]  # (S, r); all False for the empty set
+    owner, _ = np.nonzero(keep)
+    return vh[keep], owner
 
 
 class _EnumerationOps(NamedTuple):
     """Precomputed operators of the 2^K active-set enumeration for fixed rows ``A``."""
 
-    cons: Tensor  # (n, S * K): x -> unit-row constraint values A_unit (I - Q_s) x, all s
-    proj: Tensor  # (n, S * n): x -> Q_s x for all subsets s (Q_s symmetric)
+    stacked: Tensor  # (n, S * K + R): [constraint values A_unit (I - Q_s) x, all s | V x]
+    neg_basis: Tensor  # (R, n): -V, maps the winner's coordinates to its correction
+    segments: Tensor  # (R, S): sums squared coordinates per subset, ||Q_s x||^2 = ||V_s x||^2
+    owner: Tensor  # (R,) int64, subset of each basis vector
     n_sub: int
     k: int
 
 
-def _enumeration_ops(A: Tensor, rtol: float, like: Tensor) -> _EnumerationOps:
-    v64 = _rowspace_bases(A, rtol)  # (S, r, n)
-    q64 = v64.mT @ v64  # (S, n, n) projectors onto row(A_s)
-    a64 = A.to(torch.float64)
-    a_unit = a64 / a64.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(torch.float64).tiny)
-    cons = a_unit - a_unit @ q64  # (S, K, n)
-    n_sub, k, n = cons.shape
+def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOps:
+    """The operators for float64 rows ``a`` (K, n), in ``like``'s dtype and device."""
+    k, n = a.shape
+    n_sub = 1 << k
+    V, owner = _rowspace_bases(a, rtol)  # (R, n), (R,)
+    q = np.zeros((n_sub, n, n))
+    np.add.at(q, owner, V[:, :, None] * V[:, None, :])  # Q_s = V_s^T V_s
+    norms = np.sqrt((a * a).sum(-1, keepdims=True))
+    a_unit = a / np.maximum(norms, np.finfo(np.float64).tiny)
+    cons = a_unit - a_unit @ q  # (S, K, n)
+    r = len(owner)
+    segments = np.zeros((r, n_sub))
+    segments[np.arange(r), owner] = 1.0
+    # two host arrays, two copies to the device
+    stacked = torch.from_numpy(np.concatenate([cons.reshape(n_sub * k, n).T, V.T], 1)).to(like)
+    small = torch.from_numpy(np.concatenate([-V, segments], 1)).to(like)  # (R, n + S)
     return _EnumerationOps(
-        cons.reshape(n_sub * k, n).mT.to(like).contiguous(),
-        q64.reshape(n_sub * n, n).mT.to(like).contiguous(),
+        stacked,
+        small[:, :n],
+        small[:, n:],
+        torch.from_numpy(owner).to(like.device),
         n_sub,
         k,
     )
 
 
-def _project_enumerate(x: Tensor, e: _EnumerationOps, tol: Tensor) -> Tensor:
-    """Best feasible active set per sample: x (M, n), tol (M,) -> correction z - x (M, n).
+def _enumerate_chunk(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor, Tensor]:
+    m, sk = x.shape[0], e.n_sub * e.k
+    out = x @ e.stacked  # (m, S K + R): all candidates' constraint values and coordinates
+    values = out[:, :sk].view(m, e.n_sub, e.k).amin(-1)  # (m, S) worst normalised row
+    coords = out[:, sk:]  # (m, R)
+    violated = values[:, 0] < 0  # the empty set: A x itself
+    feasible = values >= x.norm(dim=-1, keepdim=True).mul_(-rel)
+    feasible[:, -1] = True  # the full set projects onto null(A): always feasible
+    objective = torch.where(feasible, (coords * coords) @ e.segments, math.inf)  # (m, S)
+    best = objective.argmin(-1, keepdim=True)  # (m, 1)
+    return (coords * (e.owner == best)) @ e.neg_basis, violated  # the winner's -Q_s x
 
-    Candidate ``s`` is ``z_s = x - Q_s x`` with objective ``||Q_s x||^2`` and constraint
-    values ``A z_s = A (I - Q_s) x`` (rows scaled to unit norm so one tolerance per sample
-    fits every row); infeasible candidates are masked and the cheapest one wins. All
-    candidates of a chunk of samples come from two GEMMs against the stacked operators.
+
+def _project_enumerate(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor, Tensor]:
+    """Best feasible active set per sample: x (M, n) -> (correction z - x (M, n), violated
+    (M,) bool).
+
+    Candidate ``s`` is ``z_s = x - Q_s x`` with objective ``||Q_s x||^2 = ||V_s x||^2`` and
+    constraint values ``A z_s = A (I - Q_s) x`` (rows scaled to unit norm so one tolerance
+    ``rel |x|`` per sample fits every row); infeasible candidates are masked and the
+    cheapest one wins. The empty set (candidate ``x`` itself, objective 0) wins for every
+    sample that satisfies the constraints, and its correction is exactly zero, so no sample
+    needs to be singled out. All values and coordinates come from one GEMM against the
+    stacked operators; the winner's correction ``-V_s^T (V_s x)`` from a second one after
+    masking the other subsets' coordinates. Chunks of samples bound the memory.
     """
-    n_sub, k, n = e.n_sub, e.k, x.shape[-1]
-    out = torch.empty_like(x)
-    chunk = max(1, _QP_CHUNK // (n_sub * (n + k)))
-    for lo in range(0, x.shape[0], chunk):  # chunks bound memory; each is one tensor program
-        xc = x[lo : lo + chunk]  # (m, n)
-        m = xc.shape[0]
-        values = (xc @ e.cons).view(m, n_sub, k)  # normalised constraints at z_s
-        qx = (xc @ e.proj).view(m, n_sub, n)  # Q_s x
-        feasible = values.amin(-1) >= -tol[lo : lo + chunk, None]  # (m, S)
-        feasible[:, -1] = True  # the full set projects onto null(A): always feasible
-        objective = qx.square().sum(-1).masked_fill(~feasible, math.inf)  # (m, S)
-        best = objective.argmin(-1)  # (m,)
-        out[lo : lo + chunk] = -qx.gather(1, best[:, None, None].expand(m, 1, n))[:, 0]
-    return out
+    chunk = max(1, _QP_CHUNK // (e.n_sub * (x.shape[-1] + e.k)))
+    if x.shape[0] <= chunk:
+        return _enumerate_chunk(x, e, rel)
+    parts = [_enumerate_chunk(x[lo : lo + chunk], e, rel) for lo in range(0, x.shape[0], chunk)]
+    return torch.cat([c for c, _ in parts]), torch.cat([v for _, v in parts])
 
 
 def _project_cvxpy(x: Tensor, A: Tensor) -> Tensor:
@@ -310,9 +385,10 @@ class SafetyQP:
 
     ``SafetyQP(A)(d, mu)`` solves, per sample, ``argmin_y ||y - d||^2  s.t.  A (mu + y) >= 0``
     (see :func:`safety_projection`). The ``2^K`` active-set operators (one batched SVD over
-    the subsets, in float64) are built on the first call and kept; every call then costs two
-    GEMMs and a gather per chunk of violating samples, so the planner projects its particles
-    and its executed action with one set-up.
+    the subsets, in float64 NumPy) are built on the first call and kept; every call then
+    costs two GEMMs over all samples plus elementwise work, with no gather of the
+    violating samples (their host sync and copies cost more than the arithmetic they save),
+    so the planner projects its particles and its executed action with one set-up.
 
     Args:
         A: (K, n) constraint rows ``J_viol``, oriented so ``A u > 0`` is separation.
@@ -322,43 +398,67 @@ class SafetyQP:
     """
 
     def __init__(
-        self, A: Tensor, *, max_enum: int = 8, tol: float | None = None, check: bool = True
+        self,
+        A: Tensor,
+        *,
+        max_enum: int = 8,
+        tol: float | None = None,
+        check: bool = True,
+        host_rows: np.ndarray | None = None,
     ) -> None:
         if check:
             _check_finite(J_viol=A)
         if A.ndim != 2:
             raise ValueError(f"A must be (K, n), got {tuple(A.shape)}")
         self.A, self.max_enum, self.tol = A, max_enum, tol
+        self._host = host_rows  # optional float64 copy of A, saves one device-to-host copy
         self._ops: _EnumerationOps | None = None
 
     def __call__(self, d: Tensor, mu: Tensor, check: bool = True) -> tuple[Tensor, Tensor]:
+        """Projected perturbations ``y`` (..., n) of ``d`` around ``mu`` and the (...) bool
+        mask of the samples that were modified; satisfied samples are ``d`` bit for bit."""
         if check:
             _check_finite(perturbations=d, mu=mu)
+        self._check_width(d)
+        if self.A.shape[0] == 0:
+            return d, torch.zeros(d.shape[:-1], dtype=torch.bool, device=d.device)
+        x = (mu.to(d) + d).expand(d.shape)
+        corr, modified = self._correction(x)
+        return d + corr, modified  # a satisfied sample's correction is exactly zero
+
+    def project(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Project points ``x`` (..., n) themselves onto ``{z : A z >= 0}``: ``(z, modified)``.
+
+        The same QP with ``mu = 0``; saves forming ``x - mu`` when the caller has ``x``.
+        """
+        self._check_width(x)
+        if self.A.shape[0] == 0:
+            return x, torch.zeros(x.shape[:-1], dtype=torch.bool, device=x.device)
+        corr, modified = self._correction(x)
+        return x + corr, modified
+
+    def _check_width(self, d: Tensor) -> None:
         if self.A.shape[-1] != d.shape[-1]:
             raise ValueError(f"A must be (K, {d.shape[-1]}), got {tuple(self.A.shape)}")
-        A = self.A.to(d)
-        x = (mu.to(d) + d).expand(d.shape)  # (..., n)
-        if A.shape[0] == 0:
-            return d, torch.zeros(d.shape[:-1], dtype=torch.bool, device=d.device)
-        r = x @ A.mT  # (..., K)
-        modified = (r < 0).any(-1)  # (...)
-        # only violating samples need work; the rest are returned bit for bit
-        bad = modified.reshape(-1)  # (M,)
-        xb = x.reshape(-1, x.shape[-1])[bad]  # (M_bad, n)
-        y = d.reshape(-1, d.shape[-1]).clone()  # (M, n)
-        if xb.shape[0] == 0:
-            return y.view(x.shape), modified
+
+    def _correction(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """``z - x`` (..., n) for points ``x`` and the (...) mask of violating ones."""
+        A = self.A.to(x)
+        xf = x.reshape(-1, x.shape[-1])  # (M, n)
+        eps = torch.finfo(x.dtype).eps
+        rel = self.tol if self.tol is not None else 1000 * eps
         if A.shape[0] > self.max_enum:
-            corr = _project_cvxpy(xb, A)
+            modified = (xf @ A.mT < 0).any(-1)  # (M,)
+            corr = torch.zeros_like(xf)
+            if bool(modified.any()):  # only violating samples go to the solver
+                corr[modified] = _project_cvxpy(xf[modified], A)
         else:
-            eps = torch.finfo(d.dtype).eps
             ops = self._ops
-            if ops is None or ops.proj.dtype != d.dtype or ops.proj.device != d.device:
-                self._ops = _enumeration_ops(A, 100 * eps, d)
-            rel = self.tol if self.tol is not None else 1000 * eps
-            corr = _project_enumerate(xb, self._ops, rel * xb.norm(dim=-1))
-        y[bad] += corr
-        return y.view(x.shape), modified
+            if ops is None or ops.stacked.dtype != x.dtype or ops.stacked.device != x.device:
+                host = self._host if self._host is not None else _host64(self.A)
+                self._ops = _enumeration_ops(host, 100 * eps, x)
+            corr, modified = _project_enumerate(xf, self._ops, rel)
+        return corr.view(x.shape), modified.view(x.shape[:-1])
 
 
 def safety_projection(
@@ -436,10 +536,7 @@ def shape_perturbations(
     active = forces > cfg.f_min  # (K_all,)
     violating = active & (forces >= cfg.f_safe)  # (K_all,)
     if cfg.use_shaping:
-        rho = force_weights(forces, cfg.f_sat, check=False)
-        g_force, g_null = contact_projectors(Jn, rho, cfg.eps, mask=active, check=False)
-        S = shaping_matrix(g_force, g_null, cfg.sigma_force, cfg.sigma_null, cfg.sigma_min)
-        delta = apply_shaping(S, delta, check=False)
+        delta = apply_shaping(step_shaping_matrix(Jn, forces, cfg), delta, check=False)
     if cfg.use_qp:
         qp = SafetyQP(Jn[violating], max_enum=cfg.qp_max_enum, check=False)
         delta, modified = qp(delta, mu, check=False)

@@ -80,7 +80,11 @@ def _cross(a: torch.Tensor, b: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """
     a0, a1, a2 = a.unbind(dim)
     b0, b1, b2 = b.unbind(dim)
-    return torch.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], dim)
+    sub = torch.addcmul  # x * y - u * v as one product and one fused multiply-add
+    return torch.stack(
+        [sub(a1 * b2, a2, b1, value=-1), sub(a2 * b0, a0, b2, value=-1), sub(a0 * b1, a1, b0, value=-1)],
+        dim,
+    )
 
 
 def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -226,24 +230,35 @@ class Robot(torch.nn.Module):
         """
         qf = q.reshape(-1, q.shape[-1]).T.contiguous()  # (n, B)
         B = qf.shape[1]
-        c, s = torch.cos(qf), torch.sin(qf)
+        cos, sin = torch.cos(qf).unbind(0), torch.sin(qf).unbind(0)
         rots, origins, axes = [], [], []
         R = p = None
-        for j in range(self.n_dof):
-            Fr, Fp = self._fixed[j, :3, :3], self._fixed[j, :3, 3]
+        for j, (FrT, Fp) in enumerate(self._chain_constants()):
             if R is None:
-                A = Fr[:, :, None].expand(3, 3, B)
+                A = FrT.T[:, :, None].expand(3, 3, B)
                 p = Fp[:, None].expand(3, B)
             else:
-                A = torch.matmul(Fr.T, R)  # A[i, :, b] = Fr^T R[i, :, b], i.e. A = R Fr
-                p = p + (R * Fp[None, :, None]).sum(1)
-            a0, a1 = A[:, 0], A[:, 1]
-            R = torch.stack([a0 * c[j] + a1 * s[j], a1 * c[j] - a0 * s[j], A[:, 2]], 1)
+                A = torch.matmul(FrT, R)  # A[i, :, b] = Fr^T R[i, :, b], i.e. A = R Fr
+                p = p + torch.matmul(Fp, R)  # p[i] += sum_c R[i, c] Fp[c]
+            a0, a1, a2 = A.unbind(1)
+            c, s = cos[j], sin[j]
+            R = torch.stack([torch.addcmul(a0 * c, a1, s), torch.addcmul(a1 * c, a0, s, value=-1), a2], 1)
             if keep:
                 rots.append(R)
                 origins.append(p)
-                axes.append(A[:, 2])  # Rz(q) keeps the third column: the joint axis
+                axes.append(a2)  # Rz(q) keeps the third column: the joint axis
         return (rots, origins, axes) if keep else (R, p)
+
+    def _chain_constants(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Per joint, ``Fr^T`` (3, 3) and ``Fp`` (3,) of the fixed parent-to-joint offset,
+        contiguous and cached (refreshed after ``.to()``), so the recursion slices nothing."""
+        cache = getattr(self, "_chain_cache", None)
+        if cache is None or cache[0] is not self._fixed:
+            f = self._fixed
+            consts = [(f[j, :3, :3].T.contiguous(), f[j, :3, 3].contiguous()) for j in range(len(f))]
+            cache = (self._fixed, consts)
+            self._chain_cache = cache
+        return cache[1]
 
     def _ee_soa(self, R: torch.Tensor, p: torch.Tensor, shp) -> tuple[torch.Tensor, torch.Tensor]:
         """End-effector pose from the last link's (3, 3, B) / (3, B) frame, batch-first."""
@@ -252,20 +267,19 @@ class Robot(torch.nn.Module):
         R_ee = torch.matmul(off[:3, :3].T, R)
         return p_ee.T.reshape(*shp, 3), R_ee.permute(2, 0, 1).reshape(*shp, 3, 3)
 
-    def _taxel_frames_soa(self, q: torch.Tensor, idx):
+    def _taxel_frames_soa(self, q: torch.Tensor, idx, normals: bool = True):
         """One batch-last FK pass for taxels ``idx``: link rotations (list of (3, 3, B)),
-        taxel centres and outward normals (K, 3, B), joint axes and origins (n, 3, B), and
-        the (K, n) joint-dependency mask."""
+        taxel centres and outward normals (K, 3, B; normals None unless ``normals``), joint
+        axes and origins (3, n, B), and the (K, n) joint-dependency mask."""
         link, pos, nrm, dep = self._select(idx)
         rots, origins, axes = self._chain(q, keep=True)
-        used = sorted(set(link.tolist()))  # links carrying the selected taxels
-        where = {l_: i for i, l_ in enumerate(used)}
-        sel = torch.tensor([where[l_] for l_ in link.tolist()], device=link.device)
-        Rk = torch.stack([rots[l_] for l_ in used], 0)[sel]  # (K, 3, 3, B)
-        ok = torch.stack([origins[l_] for l_ in used], 0)[sel]  # (K, 3, B)
-        pk = (Rk * pos[:, None, :, None]).sum(2) + ok
-        nk = (Rk * nrm[:, None, :, None]).sum(2)
-        return rots, pk, nk, torch.stack(axes, 0), torch.stack(origins, 0), dep
+        links = link.tolist()
+        # R_l p_local + o_l per taxel: a (3,) x (3, 3, B) product, no (K, 3, 3, B) gather
+        pk = torch.stack([torch.matmul(pos[i], rots[l_]) + origins[l_] for i, l_ in enumerate(links)])
+        nk = None
+        if normals:
+            nk = torch.stack([torch.matmul(nrm[i], rots[l_]) for i, l_ in enumerate(links)])
+        return rots, pk, nk, torch.stack(axes, 1), torch.stack(origins, 1), dep
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         rots, origins = [], []
@@ -324,21 +338,26 @@ class Robot(torch.nn.Module):
         if not self._z_axes:
             return self._planning_kinematics_general(q, idx, normals)
         self._check(q)
-        shp, K = q.shape[:-1], len(idx)
-        rots, pk, n_out, z, o, dep = self._taxel_frames_soa(q, idx)
-        p_ee, R_ee = self._ee_soa(rots[-1], o[-1], shp)
-        if normals is None:
-            n_c = -n_out
-        elif normals.ndim == 2:  # frozen for the whole batch
-            n_c = normals[:, :, None]  # (K, 3, 1)
-        else:
-            n_c = normals.expand(*shp, K, 3).reshape(-1, K, 3).permute(1, 2, 0)  # (K, 3, B)
+        shp, K, n = q.shape[:-1], len(idx), self.n_dof
+        frozen = normals is not None and normals.ndim == 2  # one (K, 3) set for the batch
+        rots, pk, n_out, z, o, dep = self._taxel_frames_soa(q, idx, normals=normals is None)
+        p_ee, R_ee = self._ee_soa(rots[-1], o[:, -1], shp)
         # n_k . (z_j x (p_k - o_j)) = z_j . (p_k x n_k) + n_k . (o_j x z_j): no (K, n) cross
+        m = _cross(o, z, dim=0)  # (3, n, B) joint-axis moments o_j x z_j
+        if frozen:  # the moment term is one GEMM against the constant normals
+            n_c = normals[:, :, None]  # (K, 3, 1)
+            jn = (normals @ m.reshape(3, -1)).view(K, n, -1)
+        else:
+            if normals is None:
+                n_c = -n_out
+            else:
+                n_c = normals.expand(*shp, K, 3).reshape(-1, K, 3).permute(1, 2, 0)  # (K, 3, B)
+            jn = (n_c[:, :, None] * m[None]).sum(1)  # (K, n, B)
         w = _cross(pk, n_c, dim=1)  # (K, 3, B)
-        m = _cross(o, z, dim=1)  # (n, 3, B)
-        jn = (w[:, None] * z[None]).sum(2) + (n_c[:, None] * m[None]).sum(2)  # (K, n, B)
+        for a in range(3):  # + sum_a w_a z_a, without a (K, 3, n, B) temporary
+            jn = torch.addcmul(jn, w[:, a, None], z[a])
         jn = jn * dep[:, :, None]
-        return p_ee, R_ee, jn.permute(2, 0, 1).reshape(*shp, K, self.n_dof)
+        return p_ee, R_ee, jn.permute(2, 0, 1).reshape(*shp, K, n)
 
     def _planning_kinematics_general(self, q, idx, normals):
         (_, n_out, J), (Rl, o) = self._taxel_kinematics_general(q, idx)
@@ -410,12 +429,12 @@ class Robot(torch.nn.Module):
             return self._taxel_kinematics_single(q, idx)
         if not self._z_axes:
             return self._taxel_kinematics_general(q, idx)[0]
-        _, pk, nk, z, o, dep = self._taxel_frames_soa(q, idx)
+        _, pk, nk, z, o, dep = self._taxel_frames_soa(q, idx)  # z, o: (3, n, B)
         shp, K = q.shape[:-1], pk.shape[0]
         # column j: z_j x (p_k - o_j) = z_j x p_k + o_j x z_j, zero for joints after the link
-        cols = _cross(z[None], pk[:, None], dim=2) + _cross(o, z, dim=1)[None]  # (K, n, 3, B)
-        cols = cols * dep[:, :, None, None]
-        J = cols.permute(3, 0, 2, 1).reshape(*shp, K, 3, self.n_dof)
+        cols = _cross(z[None], pk[:, :, None], dim=1) + _cross(o, z, dim=0)[None]  # (K, 3, n, B)
+        cols = cols * dep[:, None, :, None]
+        J = cols.permute(3, 0, 1, 2).reshape(*shp, K, 3, self.n_dof)
         return pk.permute(2, 0, 1).reshape(*shp, K, 3), nk.permute(2, 0, 1).reshape(*shp, K, 3), J
 
     def _taxel_kinematics_single(self, q: torch.Tensor, idx=None):
@@ -425,39 +444,73 @@ class Robot(torch.nn.Module):
         configuration a tensor program is all per-op overhead (about 80 ops), NumPy on 3 x 3
         arrays is several times faster. Same math as the batched path (tested equal).
         """
-        fixed, link, pos, nrm, dep = self._numpy_buffers()
+        out = self.taxel_kinematics_numpy(q.detach().cpu().double().numpy(), idx)
+        like = self._fixed
+        return tuple(torch.from_numpy(a).to(like) for a in out)
+
+    def taxel_kinematics_numpy(self, q: np.ndarray, idx=None):
+        """Taxel positions (K, 3), outward normals (K, 3) and Jacobians (K, 3, n) at one
+        configuration ``q`` (n,), as float64 NumPy arrays (see :meth:`taxel_kinematics`)."""
+        if not self._z_axes:
+            qt = torch.as_tensor(q, dtype=self._fixed.dtype, device=self._fixed.device)
+            out = self._taxel_kinematics_general(qt, idx)[0]
+            return tuple(a.detach().cpu().double().numpy() for a in out)
+        pk, nk, z, o, dep = self._taxel_frames_numpy(q, idx)
+        cols = np.cross(z[None], pk[:, None] - o[None]) * dep[..., None]  # (K, n, 3)
+        return pk, nk, np.ascontiguousarray(cols.transpose(0, 2, 1))
+
+    def contact_rows_numpy(self, q: np.ndarray, idx) -> tuple[np.ndarray, np.ndarray]:
+        """Contact normals (K, 3) (the paper's: negated outward pad normals) and normal
+        Jacobian rows (K, n) of taxels ``idx`` at one configuration ``q`` (n,), float64.
+
+        ``Jn_kj = n_k . (z_j x (p_k - o_j))`` as a triple product, without the (K, 3, n)
+        Jacobian; this is what a planner needs once per control step.
+        """
+        if not self._z_axes:
+            _, n_out, J = self.taxel_kinematics_numpy(q, idx)
+            return -n_out, np.einsum("kc,kcj->kj", -n_out, J)
+        pk, nk, z, o, dep = self._taxel_frames_numpy(q, idx)
+        n_c = -nk
+        d = pk[:, None, :] - o[None]  # (K, n, 3)
+        # (d x n) . z, by components
+        n0, n1, n2 = n_c[:, None, 0], n_c[:, None, 1], n_c[:, None, 2]
+        d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
+        jn = (d1 * n2 - d2 * n1) * z[:, 0] + (d2 * n0 - d0 * n2) * z[:, 1] + (d0 * n1 - d1 * n0) * z[:, 2]
+        return n_c, jn * dep
+
+    def _taxel_frames_numpy(self, q: np.ndarray, idx):
+        """Single-configuration FK in float64 NumPy: taxel centres and outward normals
+        (K, 3), world joint axes and origins (n, 3), and the (K, n) dependency mask."""
+        chain, link, pos, nrm, dep = self._numpy_buffers()
         if idx is not None:
             sel = np.asarray(idx.tolist() if isinstance(idx, torch.Tensor) else idx, np.int64)
             link, pos, nrm, dep = link[sel], pos[sel], nrm[sel], dep[sel]
-        qn = q.detach().cpu().double().numpy()
-        c, s = np.cos(qn), np.sin(qn)
+        n = self.n_dof
+        c, s = np.cos(q).tolist(), np.sin(q).tolist()
+        rz = np.eye(3)
         R, p = np.eye(3), np.zeros(3)
-        rots, origins = [], []
-        for j in range(self.n_dof):
-            p = p + R @ fixed[j, :3, 3]
-            A = R @ fixed[j, :3, :3]
-            R = np.stack(
-                [A[:, 0] * c[j] + A[:, 1] * s[j], A[:, 1] * c[j] - A[:, 0] * s[j], A[:, 2]], 1
-            )
-            rots.append(R)
-            origins.append(p)
-        rots, origins = np.stack(rots), np.stack(origins)  # (n, 3, 3), (n, 3)
-        pk = np.einsum("kij,kj->ki", rots[link], pos) + origins[link]  # (K, 3)
-        nk = np.einsum("kij,kj->ki", rots[link], nrm)
-        z = rots[:, :, 2]  # (n, 3)
-        cols = np.cross(z[None], pk[:, None] - origins[None]) * dep[..., None]  # (K, n, 3)
-        like = self._fixed
-        out = (pk, nk, cols.transpose(0, 2, 1))
-        return tuple(torch.from_numpy(np.ascontiguousarray(a)).to(like) for a in out)
+        rots, origins = np.empty((n, 3, 3)), np.empty((n, 3))
+        for j, (Fr, Fp) in enumerate(chain):
+            p = p + R @ Fp
+            rz[0, 0] = rz[1, 1] = c[j]
+            rz[1, 0], rz[0, 1] = s[j], -s[j]
+            R = R @ Fr @ rz  # parent frame, fixed offset, rotation about z
+            rots[j], origins[j] = R, p
+        Rk = rots[link]  # (K, 3, 3)
+        pk = np.einsum("kij,kj->ki", Rk, pos) + origins[link]  # (K, 3)
+        nk = np.einsum("kij,kj->ki", Rk, nrm)
+        return pk, nk, rots[:, :, 2], origins, dep
 
-    def _numpy_buffers(self) -> tuple[np.ndarray, ...]:
-        """float64 NumPy copies of the chain and layout buffers (refreshed after ``.to()``)."""
+    def _numpy_buffers(self) -> tuple:
+        """float64 NumPy copies of the chain (per joint ``Fr`` (3, 3), ``Fp`` (3,)) and of the
+        layout buffers, refreshed after ``.to()``."""
         cache = getattr(self, "_np_cache", None)
         if cache is None or cache[0] is not self._fixed:
             bufs = (self._fixed, self.taxel_pos_local, self.taxel_normal_local, self._taxel_dep)
             f, pos, nrm, dep = (t.detach().cpu().double().numpy() for t in bufs)
+            chain = [(f[j, :3, :3].copy(), f[j, :3, 3].copy()) for j in range(len(f))]
             link = self.taxel_link.detach().cpu().numpy().astype(np.int64)
-            cache = (self._fixed, (f, link, pos, nrm, dep))
+            cache = (self._fixed, (chain, link, pos, nrm, dep))
             self._np_cache = cache
         return cache[1]
 

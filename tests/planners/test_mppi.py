@@ -95,6 +95,25 @@ def test_spring_forces_compression_and_release():
     assert torch.allclose(f[0, :, 0], torch.tensor([3.0, 4.0, 1.0, 2.0]))
 
 
+def test_spring_forces_match_the_clamped_recursion():
+    """The closed form equals the step-by-step scan, releases included (delta hits 0)."""
+    gen = torch.Generator().manual_seed(3)
+    jn = torch.randn(5, 12, 3, 7, generator=gen, dtype=torch.float64)
+    dq = 0.01 * torch.randn(5, 12, 7, generator=gen, dtype=torch.float64)
+    f0 = torch.tensor([0.5, 4.0, 40.0], dtype=torch.float64)  # the last one hits delta_max
+    k_spr, delta_max = 200.0, 0.05
+    f = spring_forces(jn, dq, f0, k_spr, delta_max)
+    dx = torch.einsum("nhkj,nhj->nhk", jn, dq)
+    delta = (f0 / k_spr).clamp(0, delta_max).expand(5, 3)
+    ref = []
+    for i in range(12):
+        delta = (delta - dx[:, i]).clamp(min=0)
+        ref.append(k_spr * delta)
+    ref = torch.stack(ref, 1)
+    assert bool((ref == 0).any()) and bool((ref > 0).any())  # both regimes occur
+    torch.testing.assert_close(f, ref, rtol=0, atol=1e-12)
+
+
 def test_kinematic_rollout(robot32):
     q0 = torch.tensor([0.1, 0.5, 3.0, -1.0, 0.2, -0.8, 1.5])
     forces = torch.zeros(22)
@@ -223,3 +242,34 @@ def test_every_particle_and_the_executed_action_respect_the_safety_cone(robot32)
         assert ((u @ A.T) >= -1e-4).all()  # particles, special ones included
         a = mppi.step(state)
         assert ((a @ A.T) >= -1e-4).all()  # the executed action
+
+
+def test_sample_equals_the_composition_of_its_stages(robot32):
+    """Folding S into the noise factor on the host gives the documented pipeline:
+    noise -> shape_perturbations -> special particles -> clip -> safety QP -> scaling."""
+    from tactic.planners.shaping import ShapingConfig, safety_projection, shape_perturbations
+
+    mppi, state, _ = _reach_problem(robot32)
+    forces = torch.zeros(22)
+    forces[[2, 9, 14]] = torch.tensor([30.0, 18.0, 5.0])
+    state.set(keys.TACTILE, forces)
+    gen = torch.Generator().manual_seed(5)
+    mppi.mu = 0.2 * torch.randn(mppi.cfg.horizon, 7, generator=gen)
+    a = torch.randn(7, 7, generator=gen)
+    mppi.cov = a @ a.T + 0.5 * torch.eye(7)
+    u, info = mppi.sample(state)
+    assert info["n_active"] == 3 and info["n_violating"] == 2
+
+    prepared = mppi.prepare(state)
+    jn = prepared.get(keys.PLAN_CONTACT_JN).double()
+    f = prepared.get(keys.PLAN_CONTACT_FORCE).double()
+    mu = mppi.mu.double()
+    delta = mppi.noise.sample(torch.linalg.cholesky(mppi.cov.double()))
+    shaped = shape_perturbations(delta, mu, jn, f, ShapingConfig(use_qp=False)).delta
+    ref = mu + shaped
+    ref[0] = mu
+    qd = robot32.qd_max.double()
+    ref = torch.clamp(ref, -qd, qd)
+    ref, _ = safety_projection(ref, torch.zeros(7, dtype=torch.float64), jn[f >= 15.0])
+    ref = ref * (qd / ref.abs()).amin(-1, keepdim=True).clamp(max=1.0)
+    torch.testing.assert_close(u.double(), ref, atol=2e-4, rtol=1e-4)

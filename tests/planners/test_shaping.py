@@ -19,6 +19,7 @@ from tactic.planners.shaping import (
     safety_projection,
     shape_perturbations,
     shaping_matrix,
+    step_shaping_matrix,
     subset_masks,
 )
 
@@ -347,6 +348,21 @@ def test_shape_perturbations_equals_composition():
     torch.testing.assert_close(out.delta, ref, atol=1e-12, rtol=0)
     assert torch.equal(out.modified, modified)
     assert float(((mu + out.delta) @ jn[violating].T).min()) >= -1e-9
+
+
+@pytest.mark.parametrize("forces", [FORCES, [0.0] * 8, [50.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+def test_step_shaping_matrix_equals_the_batched_functions(forces):
+    """The host-side per-step S equals weights -> projectors (masked) -> shaping matrix."""
+    _, _, jn, f = _taxels(74, forces)
+    cfg = ShapingConfig()
+    active = f > cfg.f_min
+    g_force, g_null = contact_projectors(jn, force_weights(f, cfg.f_sat), cfg.eps, mask=active)
+    ref = shaping_matrix(g_force, g_null, cfg.sigma_force, cfg.sigma_null, cfg.sigma_min)
+    S = step_shaping_matrix(jn, f, cfg)
+    torch.testing.assert_close(S, ref, atol=1e-12, rtol=0)
+    S32 = step_shaping_matrix(jn.float(), f.float(), cfg)
+    assert S32.dtype == torch.float32
+    torch.testing.assert_close(S32.double(), ref, atol=1e-6, rtol=0)
 
 
 def test_shape_perturbations_ignores_inactive_taxels():

@@ -114,6 +114,18 @@ def test_single_configuration_path_equals_the_batched_one(robot):
     assert r32.taxel_kinematics(q[0].float())[2].dtype == torch.float32
 
 
+def test_contact_rows_at_one_configuration_equal_n_transpose_j(robot):
+    """The planner's per-step normals and rows (NumPy triple products) against n^T J."""
+    q = torch.tensor(_random_q(robot, 3, seed=8))
+    idx = np.array([0, 5, 9, 21])
+    for qi in q:
+        normals, jn = robot.contact_rows_numpy(qi.numpy(), idx)
+        _, n_out, J = robot.taxel_kinematics(qi[None], torch.as_tensor(idx))
+        np.testing.assert_allclose(normals, -n_out[0].numpy(), atol=1e-12)
+        ref = (-n_out[0][:, None, :] @ J[0])[:, 0, :]
+        np.testing.assert_allclose(jn, ref.numpy(), atol=1e-12)
+
+
 def test_planning_kinematics_matches_per_taxel_jacobians(robot):
     """The rollout's normal rows (triple-product form, batch-last FK) against n^T J."""
     q = torch.tensor(_random_q(robot, 24, seed=6)).reshape(4, 6, 7)
