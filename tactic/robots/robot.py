@@ -210,62 +210,78 @@ class Robot(torch.nn.Module):
         self._check(q)
         if not self._z_axes:
             return self._link_frames_general(q)
-        rots, origins, _ = self._chain(q, keep=True)
+        rots, origins, _ = self._chain(q, keep=True)  # rotations column-first (3, 3, B)
         n, shp = self.n_dof, q.shape[:-1]
-        R = torch.stack(rots, 0).permute(3, 0, 1, 2).reshape(*shp, n, 3, 3)
+        R = torch.stack(rots, 0).permute(3, 0, 2, 1).reshape(*shp, n, 3, 3)
         return R, torch.stack(origins, 0).permute(2, 0, 1).reshape(*shp, n, 3)
 
     def _chain(self, q: torch.Tensor, keep: bool):
-        """The FK recursion for z-axis joints, in a batch-last layout.
+        """The FK recursion for z-axis joints, in a batch-last, column-first layout.
 
-        The batch ``q.shape[:-1]`` is flattened to ``B`` and kept last: rotations are
-        (3, 3, B), origins and joint axes (3, B). ``A = R_parent @ Fr`` is then one wide GEMM
-        per joint against a constant 3 x 3, and ``Rz(q)`` mixes A's first two columns
-        elementwise along contiguous rows; both are several times faster on CPUs than
-        batched 3 x 3 products over a batch-first layout.
+        The batch ``q.shape[:-1]`` is flattened to ``B`` and kept last, and a rotation is
+        stored by columns: ``RT[c, i, b] = R_b[i, c]``, (3, 3, B); origins and joint axes
+        are (3, B). With ``A = R_parent Fr`` the joint's rotation ``A Rz(q)`` has columns
+        ``cos A0 + sin A1``, ``cos A1 - sin A0`` and ``A2``, so one plain GEMM of a constant
+        (6, 3) block ``[Fr0, Fr1, Fr1, -Fr0, Fr2, Fp]^T`` against the parent's (3, 3B)
+        columns gives every needed column and the origin offset as contiguous slabs; one
+        multiply, one fused multiply-add and a concatenation finish the joint. That is
+        several times faster on CPUs than batched 3 x 3 products over a batch-first layout
+        (few ops for small batches, little memory traffic for large ones).
 
         Returns:
-            lists of all link rotations (3, 3, B), origins (3, B) and world joint axes
-            (3, B) when ``keep``, else the last link's rotation and origin.
+            lists of all link rotations (3, 3, B) column-first, origins (3, B) and world
+            joint axes (3, B) when ``keep``, else the last link's rotation and origin.
         """
         qf = q.reshape(-1, q.shape[-1]).T.contiguous()  # (n, B)
         B = qf.shape[1]
         cos, sin = torch.cos(qf).unbind(0), torch.sin(qf).unbind(0)
         rots, origins, axes = [], [], []
-        R = p = None
-        for j, (FrT, Fp) in enumerate(self._chain_constants()):
-            if R is None:
-                A = FrT.T[:, :, None].expand(3, 3, B)
-                p = Fp[:, None].expand(3, B)
+        RT = p = None
+        for j, W in enumerate(self._chain_constants()):
+            if RT is None:  # parent is the base frame: the blocks themselves
+                out = W[:, :, None].expand(6, 3, B)
+                p = W[5][:, None].expand(3, B)
             else:
-                A = torch.matmul(FrT, R)  # A[i, :, b] = Fr^T R[i, :, b], i.e. A = R Fr
-                p = p + torch.matmul(Fp, R)  # p[i] += sum_c R[i, c] Fp[c]
-            a0, a1, a2 = A.unbind(1)
-            c, s = cos[j], sin[j]
-            R = torch.stack([torch.addcmul(a0 * c, a1, s), torch.addcmul(a1 * c, a0, s, value=-1), a2], 1)
+                out = (W @ RT.view(3, -1)).view(6, 3, B)  # out[d, i] = (R_parent M)[i, d]
+                p = p + out[5]
+            RT = torch.cat([torch.addcmul(out[0:2] * cos[j], out[2:4], sin[j]), out[4:5]], 0)
             if keep:
-                rots.append(R)
+                rots.append(RT)
                 origins.append(p)
-                axes.append(a2)  # Rz(q) keeps the third column: the joint axis
-        return (rots, origins, axes) if keep else (R, p)
+                axes.append(RT[2])  # Rz(q) keeps the third column: the joint axis
+        return (rots, origins, axes) if keep else (RT, p)
 
-    def _chain_constants(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Per joint, ``Fr^T`` (3, 3) and ``Fp`` (3,) of the fixed parent-to-joint offset,
-        contiguous and cached (refreshed after ``.to()``), so the recursion slices nothing."""
+    def _chain_constants(self) -> list[torch.Tensor]:
+        """Per joint, the (6, 3) block ``[Fr0, Fr1, Fr1, -Fr0, Fr2, Fp]^T`` of its fixed
+        parent-to-joint offset (see :meth:`_chain`), cached (refreshed after ``.to()``)."""
         cache = getattr(self, "_chain_cache", None)
         if cache is None or cache[0] is not self._fixed:
             f = self._fixed
-            consts = [(f[j, :3, :3].T.contiguous(), f[j, :3, 3].contiguous()) for j in range(len(f))]
+            consts = []
+            for j in range(len(f)):
+                Fr, Fp = f[j, :3, :3], f[j, :3, 3]
+                consts.append(torch.stack([Fr[:, 0], Fr[:, 1], Fr[:, 1], -Fr[:, 0], Fr[:, 2], Fp]))
             cache = (self._fixed, consts)
             self._chain_cache = cache
         return cache[1]
 
-    def _ee_soa(self, R: torch.Tensor, p: torch.Tensor, shp) -> tuple[torch.Tensor, torch.Tensor]:
-        """End-effector pose from the last link's (3, 3, B) / (3, B) frame, batch-first."""
-        off = self._ee_offset
-        p_ee = p + (R * off[:3, 3][None, :, None]).sum(1)
-        R_ee = torch.matmul(off[:3, :3].T, R)
-        return p_ee.T.reshape(*shp, 3), R_ee.permute(2, 0, 1).reshape(*shp, 3, 3)
+    def _ee_soa(self, RT: torch.Tensor, p: torch.Tensor, shp) -> tuple[torch.Tensor, torch.Tensor]:
+        """End-effector pose from the last link's column-first (3, 3, B) rotation and (3, B)
+        origin, batch-first: (..., 3), (..., 3, 3)."""
+        off_pT, off_rT = self._ee_constants()
+        B = p.shape[-1]
+        cols = RT.reshape(3, -1)
+        p_ee = p + (off_pT @ cols).view(3, B)  # R off_p
+        R_eeT = (off_rT @ cols).view(3, 3, B)  # columns of R off_R
+        return p_ee.T.reshape(*shp, 3), R_eeT.permute(2, 1, 0).reshape(*shp, 3, 3)
+
+    def _ee_constants(self) -> tuple[torch.Tensor, torch.Tensor]:
+        cache = getattr(self, "_ee_cache", None)
+        if cache is None or cache[0] is not self._ee_offset:
+            off = self._ee_offset
+            cache = (off, (off[:3, 3].contiguous(), off[:3, :3].T.contiguous()))
+            self._ee_cache = cache
+        return cache[1]
 
     def _taxel_frames_soa(self, q: torch.Tensor, idx, normals: bool = True):
         """One batch-last FK pass for taxels ``idx``: link rotations (list of (3, 3, B)),
@@ -274,11 +290,14 @@ class Robot(torch.nn.Module):
         link, pos, nrm, dep = self._select(idx)
         rots, origins, axes = self._chain(q, keep=True)
         links = link.tolist()
-        # R_l p_local + o_l per taxel: a (3,) x (3, 3, B) product, no (K, 3, 3, B) gather
-        pk = torch.stack([torch.matmul(pos[i], rots[l_]) + origins[l_] for i, l_ in enumerate(links)])
+        B = origins[0].shape[-1]
+        # R_l p_local + o_l per taxel: a (3,) x (3, 3B) product on the link's columns
+        pk = torch.stack(
+            [(pos[i] @ rots[l_].view(3, -1)).view(3, B) + origins[l_] for i, l_ in enumerate(links)]
+        )
         nk = None
         if normals:
-            nk = torch.stack([torch.matmul(nrm[i], rots[l_]) for i, l_ in enumerate(links)])
+            nk = torch.stack([(nrm[i] @ rots[l_].view(3, -1)).view(3, B) for i, l_ in enumerate(links)])
         return rots, pk, nk, torch.stack(axes, 1), torch.stack(origins, 1), dep
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
