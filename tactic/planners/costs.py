@@ -7,6 +7,7 @@ weights. The planner sums per-step costs with the discount ``gamma``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -27,10 +28,11 @@ def joint_limit_cost(q: torch.Tensor, q_min: torch.Tensor, q_max: torch.Tensor) 
     Returns:
         (...) cost in rad^2.
     """
-    margin = 0.05 * (q_max - q_min) / 2
-    over = (q - (q_max - margin)).clamp(min=0)
-    under = ((q_min + margin) - q).clamp(min=0)
-    return (over.square() + under.square()).sum(-1)
+    # the soft band is [q_min + Dq, q_max - Dq]; at most one side can be violated, so both
+    # hinges are one hinge on the distance from the band's centre
+    centre = 0.5 * (q_max + q_min)
+    half = 0.475 * (q_max - q_min)  # (q_max - q_min) / 2 - Dq
+    return ((q - centre).abs() - half).clamp(min=0).square().sum(-1)
 
 
 def ee_pose_cost(
@@ -46,11 +48,13 @@ def ee_pose_cost(
     ``||p - p_g||^2 / sigma_p^2`` and ``||I - R_g^T R||_F^2 / sigma_R^2``.
 
     Args:
-        pos: (..., 3) m. rot: (..., 3, 3). goal_pos: (3,). goal_rot: (3, 3).
+        pos: (..., 3) m. rot: (..., 3, 3). goal_pos: (3,). goal_rot: (3, 3), a rotation.
     """
     c_pos = (pos - goal_pos).square().sum(-1) / sigma_p**2
-    eye = torch.eye(3, dtype=rot.dtype, device=rot.device)
-    c_rot = (eye - goal_rot.mT @ rot).square().sum((-1, -2)) / sigma_r**2
+    # ||I - R_g^T R||_F^2 = 3 - 2 tr(R_g^T R) + ||R_g^T R||_F^2 and, R_g being a rotation,
+    # ||R_g^T R||_F = ||R||_F and tr(R_g^T R) = <R_g, R>_F: elementwise, no batched 3 x 3
+    # products (this holds for any R, rotation or not)
+    c_rot = (rot.square().sum((-1, -2)) - 2 * (rot * goal_rot).sum((-1, -2)) + 3) / sigma_r**2
     return c_pos, c_rot
 
 
@@ -77,7 +81,7 @@ def spring_forces(
     Returns:
         (N, H, K) forces in N.
     """
-    dx = (contact_jn * dq[..., None, :]).sum(-1)  # (N, H, K)
+    dx = (contact_jn @ dq[..., :, None])[..., 0]  # (N, H, K)
     delta0 = (f0 / k_spr).clamp(0, delta_max)  # (K,)
     # The clamped scan delta_i = max(0, delta_{i-1} - dx_i) is a reflected random walk: with
     # the unclamped c_i = delta_0 - sum_{l<=i} dx_l, delta_i = c_i - min(0, min_{l<=i} c_l).
@@ -166,8 +170,10 @@ def _goal_rotation(quat: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     """Goal rotation (3, 3) from a (4,) quaternion, built on the host (a 20-op tensor
     program for nine numbers otherwise); batched quaternions use :func:`_quat_to_matrix`."""
     if quat.ndim != 1:
-        return _quat_to_matrix(quat.to(like))
+        return _quat_to_matrix(torch.nn.functional.normalize(quat.to(like), dim=-1))
     w, x, y, z = quat.tolist()
+    norm = math.sqrt(w * w + x * x + y * y + z * z)  # a unit quaternion: an exact rotation
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],

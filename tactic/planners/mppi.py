@@ -90,7 +90,9 @@ def update_covariance(
     Returns:
         (n, n) ``(1 - a) cov + a sum_j w_j mean_i eta eta^T + kappa I``.
     """
-    moment = torch.einsum("n,nhi,nhj->ij", w, eta, eta) / eta.shape[1]
+    n = eta.shape[-1]
+    flat = eta.reshape(-1, n)  # (N H, n): one GEMM
+    moment = (eta * w[:, None, None]).reshape(-1, n).mT @ flat / eta.shape[1]
     if not full:
         moment = torch.diag(torch.diagonal(moment))
     eye = torch.eye(cov.shape[0], dtype=cov.dtype, device=cov.device)

@@ -360,6 +360,6 @@ class HaltonSplineNoise:
         n = self.cfg.n_dof
         if scale.shape == (n,) or scale.ndim == 0:
             return unit * scale
-        if scale.shape == (n, n):
-            return unit @ scale.mT
+        if scale.shape == (n, n):  # one flat GEMM (several times faster than a 3-D matmul)
+            return (unit.reshape(-1, n) @ scale.mT).view(unit.shape)
         raise ValueError(f"scale must be a float, ({n},) or ({n}, {n}); got {tuple(scale.shape)}")

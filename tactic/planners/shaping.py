@@ -280,7 +280,7 @@ def _rowspace_bases(A: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]
 class _EnumerationOps(NamedTuple):
     """Precomputed operators of the 2^K active-set enumeration for fixed rows ``A``."""
 
-    stacked: Tensor  # (n, S * K + R): [constraint values A_unit (I - Q_s) x, all s | V x]
+    stacked: Tensor  # (n, K * S + R): [unit-row values A_unit (I - Q_s) x, k-major | V x]
     neg_basis: Tensor  # (R, n): -V, maps the winner's coordinates to its correction
     segments: Tensor  # (R, S): sums squared coordinates per subset, ||Q_s x||^2 = ||V_s x||^2
     owner: Tensor  # (R,) int64, subset of each basis vector
@@ -302,7 +302,9 @@ def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOp
     segments = np.zeros((r, n_sub))
     segments[np.arange(r), owner] = 1.0
     # two host arrays, two copies to the device
-    stacked = torch.from_numpy(np.concatenate([cons.reshape(n_sub * k, n).T, V.T], 1)).to(like)
+    # constraint columns ordered row-major by constraint: column k * S + s is row k at z_s
+    cons_cols = cons.transpose(1, 0, 2).reshape(k * n_sub, n).T
+    stacked = torch.from_numpy(np.concatenate([cons_cols, V.T], 1)).to(like)
     small = torch.from_numpy(np.concatenate([-V, segments], 1)).to(like)  # (R, n + S)
     return _EnumerationOps(
         stacked,
@@ -315,9 +317,11 @@ def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOp
 
 
 def _enumerate_chunk(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor, Tensor]:
-    m, sk = x.shape[0], e.n_sub * e.k
-    out = x @ e.stacked  # (m, S K + R): all candidates' constraint values and coordinates
-    values = out[:, :sk].view(m, e.n_sub, e.k).amin(-1)  # (m, S) worst normalised row
+    S, sk = e.n_sub, e.n_sub * e.k
+    out = x @ e.stacked  # (m, K S + R): all candidates' constraint values and coordinates
+    values = out[:, :S]  # (m, S) worst normalised row over the K constraints
+    for k in range(1, e.k):  # K - 1 elementwise minima over contiguous (m, S) slabs
+        values = torch.minimum(values, out[:, k * S : (k + 1) * S])
     coords = out[:, sk:]  # (m, R)
     violated = values[:, 0] < 0  # the empty set: A x itself
     feasible = values >= x.norm(dim=-1, keepdim=True).mul_(-rel)
