@@ -251,6 +251,16 @@ def subset_masks(k: int, device: torch.device | str | None = None) -> Tensor:
     return (s >> torch.arange(k, device=device)) & 1 == 1
 
 
+_SUBSETS: dict[int, np.ndarray] = {}
+
+
+def _subset_bits(k: int) -> np.ndarray:
+    """(2^k, k, 1) float64 bits of every subset index (cached)."""
+    if k not in _SUBSETS:
+        _SUBSETS[k] = ((np.arange(1 << k)[:, None] >> np.arange(k)) & 1)[..., None].astype(float)
+    return _SUBSETS[k]
+
+
 def _rowspace_bases(A: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
     """Orthonormal bases of ``row(A_s)`` for every subset ``s`` of the rows of ``A``.
 
@@ -266,15 +276,13 @@ def _rowspace_bases(A: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]
         A: (K, n) float64 constraint rows.
 
     Returns:
-        V: (R, n) the basis vectors of all subsets stacked, ``R = sum_s rank(A_s)``;
-        owner: (R,) int64, the subset each row of ``V`` belongs to. The empty set owns none.
+        V: (S, r, n) per subset, its basis vectors in the first rows and zero rows after
+        (``r = min(K, n)``; the empty set's are all zero);
+        keep: (S, r) bool, which rows of ``V`` are basis vectors.
     """
-    k = A.shape[0]
-    masks = (np.arange(1 << k)[:, None] >> np.arange(k)) & 1  # (S, K) bits of s
-    _, sv, vh = np.linalg.svd(masks[..., None] * A, full_matrices=False)  # (S, r), (S, r, n)
+    _, sv, vh = np.linalg.svd(_subset_bits(A.shape[0]) * A, full_matrices=False)
     keep = sv > rtol * sv[:, :1]  # (S, r); all False for the empty set
-    owner, _ = np.nonzero(keep)
-    return vh[keep], owner
+    return vh * keep[..., None], keep
 
 
 class _EnumerationOps(NamedTuple):
@@ -283,7 +291,7 @@ class _EnumerationOps(NamedTuple):
     stacked: Tensor  # (n, K * S + R): [unit-row values A_unit (I - Q_s) x, k-major | V x]
     neg_basis: Tensor  # (R, n): -V, maps the winner's coordinates to its correction
     segments: Tensor  # (R, S): sums squared coordinates per subset, ||Q_s x||^2 = ||V_s x||^2
-    owner: Tensor  # (R,) int64, subset of each basis vector
+    members: Tensor  # (S, R): segments^T, row s selects the coordinates of subset s
     n_sub: int
     k: int
 
@@ -292,27 +300,28 @@ def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOp
     """The operators for float64 rows ``a`` (K, n), in ``like``'s dtype and device."""
     k, n = a.shape
     n_sub = 1 << k
-    V, owner = _rowspace_bases(a, rtol)  # (R, n), (R,)
-    q = np.zeros((n_sub, n, n))
-    np.add.at(q, owner, V[:, :, None] * V[:, None, :])  # Q_s = V_s^T V_s
-    norms = np.sqrt((a * a).sum(-1, keepdims=True))
-    a_unit = a / np.maximum(norms, np.finfo(np.float64).tiny)
+    vs, keep = _rowspace_bases(a, rtol)  # (S, r, n), (S, r)
+    q = vs.transpose(0, 2, 1) @ vs  # (S, n, n) Q_s = V_s^T V_s
+    a_unit = a / np.maximum(np.sqrt((a * a).sum(-1, keepdims=True)), np.finfo(np.float64).tiny)
     cons = a_unit - a_unit @ q  # (S, K, n)
-    r = len(owner)
-    segments = np.zeros((r, n_sub))
-    segments[np.arange(r), owner] = 1.0
-    # two host arrays, two copies to the device
-    # constraint columns ordered row-major by constraint: column k * S + s is row k at z_s
-    cons_cols = cons.transpose(1, 0, 2).reshape(k * n_sub, n).T
-    stacked = torch.from_numpy(np.concatenate([cons_cols, V.T], 1)).to(like)
-    small = torch.from_numpy(np.concatenate([-V, segments], 1)).to(like)  # (R, n + S)
+    V = vs[keep]  # (R, n)
+    owner = np.nonzero(keep)[0]  # (R,) subset of each basis vector
+    r, sk = len(owner), k * n_sub
+    # one host buffer, one copy to the device, then views:
+    # [stacked (n, sk + r) | -V (r, n) | members (S, r)]
+    host = np.empty(n * (sk + r) + r * n + n_sub * r)
+    stacked = host[: n * (sk + r)].reshape(n, sk + r)
+    stacked[:, :sk] = cons.transpose(1, 0, 2).reshape(sk, n).T  # column k S + s: row k at z_s
+    stacked[:, sk:] = V.T
+    host[n * (sk + r) : n * (sk + r) + r * n] = -V.reshape(-1)
+    members = np.zeros((n_sub, r))
+    members[owner, np.arange(r)] = 1.0
+    host[n * (sk + r) + r * n :] = members.reshape(-1)
+    dev = torch.from_numpy(host).to(like)
+    a0, a1 = n * (sk + r), n * (sk + r) + r * n
+    members_t = dev[a1:].view(n_sub, r)
     return _EnumerationOps(
-        stacked,
-        small[:, :n],
-        small[:, n:],
-        torch.from_numpy(owner).to(like.device),
-        n_sub,
-        k,
+        dev[:a0].view(n, sk + r), dev[a0:a1].view(r, n), members_t.T, members_t, n_sub, k
     )
 
 
@@ -327,8 +336,8 @@ def _enumerate_chunk(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor,
     feasible = values >= x.norm(dim=-1, keepdim=True).mul_(-rel)
     feasible[:, -1] = True  # the full set projects onto null(A): always feasible
     objective = torch.where(feasible, (coords * coords) @ e.segments, math.inf)  # (m, S)
-    best = objective.argmin(-1, keepdim=True)  # (m, 1)
-    return (coords * (e.owner == best)) @ e.neg_basis, violated  # the winner's -Q_s x
+    winner = e.members[objective.argmin(-1)]  # (m, R) selects the winner's coordinates
+    return (coords * winner) @ e.neg_basis, violated  # the winner's -Q_s x
 
 
 def _project_enumerate(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor, Tensor]:
