@@ -28,10 +28,17 @@ def joint_limit_cost(q: torch.Tensor, q_min: torch.Tensor, q_max: torch.Tensor) 
     Returns:
         (...) cost in rad^2.
     """
-    # the soft band is [q_min + Dq, q_max - Dq]; at most one side can be violated, so both
-    # hinges are one hinge on the distance from the band's centre
-    centre = 0.5 * (q_max + q_min)
-    half = 0.475 * (q_max - q_min)  # (q_max - q_min) / 2 - Dq
+    return _soft_band_cost(q, *_soft_band(q_min, q_max))
+
+
+def _soft_band(q_min: torch.Tensor, q_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Centre and half-width of the soft band ``[q_min + Dq, q_max - Dq]``."""
+    return 0.5 * (q_max + q_min), 0.475 * (q_max - q_min)  # (q_max - q_min) / 2 - Dq
+
+
+def _soft_band_cost(q: torch.Tensor, centre: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
+    # at most one side of the band can be violated, so both hinges are one hinge on the
+    # distance from the band's centre
     return ((q - centre).abs() - half).clamp(min=0).square().sum(-1)
 
 
@@ -133,13 +140,15 @@ class KinematicCost:
         self.robot = robot
         self.cfg = cfg or KinematicCostConfig()
         self.self_collision = self_collision
+        self._band = _soft_band(robot.q_min, robot.q_max)
 
     def terms(self, rollout: TensorDictBase, state: TensorDictBase) -> dict[str, torch.Tensor]:
         """Every weighted term, each (N, H)."""
         c = self.cfg
         wk = c.w_kin  # folded into the scalar weights of the c_kin terms
         q = rollout.get(R_Q)
-        out = {"lim": (wk * c.w_lim) * joint_limit_cost(q, self.robot.q_min, self.robot.q_max)}
+        centre, half = (t.to(q) for t in self._band)
+        out = {"lim": (wk * c.w_lim) * _soft_band_cost(q, centre, half)}
         if self.self_collision is not None and c.w_coll:
             out["coll"] = (wk * c.w_coll) * self.self_collision(q)
         goal_pos = state.get(keys.GOAL_POS, None)

@@ -73,7 +73,8 @@ def mppi_weights(costs: torch.Tensor, temperature: float, normalize: bool = True
 
 def update_mean(mu: torch.Tensor, u: torch.Tensor, w: torch.Tensor, step: float) -> torch.Tensor:
     """``(1 - a) mu + a sum_j w_j u_j``; mu (H, n), u (N, H, n), w (N,)."""
-    return (1 - step) * mu + step * torch.einsum("n,nhd->hd", w, u)
+    mean = (w @ u.reshape(u.shape[0], -1)).view(u.shape[1:])  # one GEMV
+    return (1 - step) * mu + step * mean
 
 
 def update_covariance(
@@ -95,8 +96,9 @@ def update_covariance(
     moment = (eta * w[:, None, None]).reshape(-1, n).mT @ flat / eta.shape[1]
     if not full:
         moment = torch.diag(torch.diagonal(moment))
-    eye = torch.eye(cov.shape[0], dtype=cov.dtype, device=cov.device)
-    return (1 - step) * cov + step * moment + kappa * eye
+    out = (1 - step) * cov + step * moment
+    out.diagonal().add_(kappa)  # + kappa I, on the fresh tensor
+    return out
 
 
 class _Contacts(NamedTuple):

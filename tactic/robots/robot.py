@@ -229,27 +229,31 @@ class Robot(torch.nn.Module):
         (few ops for small batches, little memory traffic for large ones).
 
         Returns:
-            lists of all link rotations (3, 3, B) column-first, origins (3, B) and world
-            joint axes (3, B) when ``keep``, else the last link's rotation and origin.
+            lists of all link rotations (3, 3, B) column-first and origins (3, B), and the
+            world joint axes stacked (3, n, B) when ``keep``, else the last link's rotation
+            and origin.
         """
         qf = q.reshape(-1, q.shape[-1]).T.contiguous()  # (n, B)
         B = qf.shape[1]
         cos, sin = torch.cos(qf).unbind(0), torch.sin(qf).unbind(0)
-        rots, origins, axes = [], [], []
+        rots, origins = [], []
         RT = p = None
         for j, W in enumerate(self._chain_constants()):
             if RT is None:  # parent is the base frame: the blocks themselves
-                out = W[:, :, None].expand(6, 3, B)
-                p = W[5][:, None].expand(3, B)
+                x, y, z, off = W[:, :, None].expand(6, 3, B).split((2, 2, 1, 1))
+                p = off[0]
             else:
-                out = (W @ RT.view(3, -1)).view(6, 3, B)  # out[d, i] = (R_parent M)[i, d]
-                p = p + out[5]
-            RT = torch.cat([torch.addcmul(out[0:2] * cos[j], out[2:4], sin[j]), out[4:5]], 0)
+                # out[d, i] = (R_parent M)[i, d]: the needed columns and the origin offset
+                x, y, z, off = (W @ RT.view(3, -1)).view(6, 3, B).split((2, 2, 1, 1))
+                p = p + off[0]
+            RT = torch.cat([torch.addcmul(x * cos[j], y, sin[j]), z], 0)
             if keep:
                 rots.append(RT)
                 origins.append(p)
-                axes.append(RT[2])  # Rz(q) keeps the third column: the joint axis
-        return (rots, origins, axes) if keep else (RT, p)
+        if not keep:
+            return RT, p
+        # Rz(q) keeps the third column: the joint axes are the rotations' third columns
+        return rots, origins, torch.stack([r[2] for r in rots], 1)
 
     def _chain_constants(self) -> list[torch.Tensor]:
         """Per joint, the (6, 3) block ``[Fr0, Fr1, Fr1, -Fr0, Fr2, Fp]^T`` of its fixed
@@ -298,7 +302,7 @@ class Robot(torch.nn.Module):
         nk = None
         if normals:
             nk = torch.stack([(nrm[i] @ rots[l_].view(3, -1)).view(3, B) for i, l_ in enumerate(links)])
-        return rots, pk, nk, torch.stack(axes, 1), torch.stack(origins, 1), dep
+        return rots, pk, nk, axes, torch.stack(origins, 1), dep
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         rots, origins = [], []
