@@ -503,37 +503,38 @@ class Robot(torch.nn.Module):
 
     def _taxel_frames_numpy(self, q: np.ndarray, idx):
         """Single-configuration FK in float64 NumPy: taxel centres and outward normals
-        (K, 3), world joint axes and origins (n, 3), and the (K, n) dependency mask."""
-        chain, link, pos, nrm, dep = self._numpy_buffers()
+        (K, 3), world joint axes and origins (n, 3), and the (K, n) dependency mask.
+
+        The local transforms ``F_j Rz(q_j)`` of all joints are built at once (Rz mixes the
+        first two columns), so the sequential part is one 4 x 4 product per joint.
+        """
+        fixed, link, pos, nrm, dep = self._numpy_buffers()
         if idx is not None:
             sel = np.asarray(idx.tolist() if isinstance(idx, torch.Tensor) else idx, np.int64)
             link, pos, nrm, dep = link[sel], pos[sel], nrm[sel], dep[sel]
-        n = self.n_dof
-        c, s = np.cos(q).tolist(), np.sin(q).tolist()
-        rz = np.eye(3)
-        R, p = np.eye(3), np.zeros(3)
-        rots, origins = np.empty((n, 3, 3)), np.empty((n, 3))
-        for j, (Fr, Fp) in enumerate(chain):
-            p = p + R @ Fp
-            rz[0, 0] = rz[1, 1] = c[j]
-            rz[1, 0], rz[0, 1] = s[j], -s[j]
-            R = R @ Fr @ rz  # parent frame, fixed offset, rotation about z
-            rots[j], origins[j] = R, p
-        Rk = rots[link]  # (K, 3, 3)
-        pk = np.einsum("kij,kj->ki", Rk, pos) + origins[link]  # (K, 3)
-        nk = np.einsum("kij,kj->ki", Rk, nrm)
-        return pk, nk, rots[:, :, 2], origins, dep
+        c, s = np.cos(q)[:, None], np.sin(q)[:, None]
+        local = fixed.copy()  # (n, 4, 4)
+        f0, f1 = fixed[:, :, 0], fixed[:, :, 1]
+        local[:, :, 0] = c * f0 + s * f1
+        local[:, :, 1] = c * f1 - s * f0
+        frames = np.empty_like(local)
+        G = frames[0] = local[0]
+        for j in range(1, len(local)):
+            G = frames[j] = G @ local[j]
+        Gk = frames[link]  # (K, 4, 4)
+        pk = (Gk[:, :3, :3] @ pos[:, :, None])[..., 0] + Gk[:, :3, 3]  # (K, 3)
+        nk = (Gk[:, :3, :3] @ nrm[:, :, None])[..., 0]
+        return pk, nk, frames[:, :3, 2], frames[:, :3, 3], dep
 
     def _numpy_buffers(self) -> tuple:
-        """float64 NumPy copies of the chain (per joint ``Fr`` (3, 3), ``Fp`` (3,)) and of the
-        layout buffers, refreshed after ``.to()``."""
+        """float64 NumPy copies of the fixed joint offsets (n, 4, 4) and of the layout
+        buffers, refreshed after ``.to()``."""
         cache = getattr(self, "_np_cache", None)
         if cache is None or cache[0] is not self._fixed:
             bufs = (self._fixed, self.taxel_pos_local, self.taxel_normal_local, self._taxel_dep)
-            f, pos, nrm, dep = (t.detach().cpu().double().numpy() for t in bufs)
-            chain = [(f[j, :3, :3].copy(), f[j, :3, 3].copy()) for j in range(len(f))]
+            f, pos, nrm, dep = (t.detach().cpu().double().numpy().copy() for t in bufs)
             link = self.taxel_link.detach().cpu().numpy().astype(np.int64)
-            cache = (self._fixed, (chain, link, pos, nrm, dep))
+            cache = (self._fixed, (f, link, pos, nrm, dep))
             self._np_cache = cache
         return cache[1]
 

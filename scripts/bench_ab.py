@@ -1,0 +1,132 @@
+"""Before/after timing of one planning step: a git ref against the working tree, interleaved.
+
+This machine class drifts 10-30 % in speed from minute to minute, so two benchmark runs
+made one after the other cannot show a 10 % change. This script exports ``--ref`` from git
+into a temporary directory under another package name (``tactic_ref``), imports both
+versions into one process and alternates their planning steps call by call on the same
+problem, so both see the same machine. It prints JSON: the median step of each version per
+size and contact count, and the ratio new / ref.
+
+    OMP_NUM_THREADS=1 python scripts/bench_ab.py --ref bf8f8be
+    OMP_NUM_THREADS=1 python scripts/bench_ab.py --ref HEAD~3 --sizes 100 8 --repeats 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import re
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def export_ref(ref: str, dest: Path) -> str:
+    """Export ``tactic/`` at ``ref`` into ``dest/tactic_ref`` with its imports renamed."""
+    archive = dest / "ref.tar"
+    with open(archive, "wb") as fh:
+        subprocess.run(["git", "archive", ref, "tactic"], cwd=ROOT, stdout=fh, check=True)
+    with tarfile.open(archive) as tar:
+        tar.extractall(dest, filter="data")
+    pkg = dest / "tactic_ref"
+    (dest / "tactic").rename(pkg)
+    pattern = re.compile(r"\b(from|import) tactic(?=[.\s])")
+    for path in pkg.rglob("*.py"):
+        text = path.read_text()
+        path.write_text(pattern.sub(r"\1 tactic_ref", text))
+    sha = subprocess.run(
+        ["git", "rev-parse", "--short", ref], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    return sha
+
+
+def build(pkg: str, n: int, h: int, contacts: int):
+    """A TACTIC-K planner and the benchmark state of ``pkg.planners.bench``."""
+    bench = importlib.import_module(f"{pkg}.planners.bench")
+    mppi = importlib.import_module(f"{pkg}.planners.mppi")
+    rollout = importlib.import_module(f"{pkg}.planners.rollout")
+    costs = importlib.import_module(f"{pkg}.planners.costs")
+    robots = importlib.import_module(f"{pkg}.robots")
+    robot = robots.load_robot("kinova3").float()
+    forces = torch.zeros(robot.n_taxels)
+    if contacts:
+        forces[[3, 8][:contacts]] = 20.0  # above F_safe: shaping and the QP both run
+    state = bench.reaching_problem(robot, forces)
+    cfg = mppi.MPPIConfig(n_particles=n, horizon=h)
+    planner = mppi.MPPI(robot, rollout.KinematicRollout(robot, cfg.dt), costs.KinematicCost(robot), cfg)
+    return planner, state
+
+
+def compare(sizes, repeats: int) -> list[dict]:
+    rows = []
+    for n, h in sizes:
+        for contacts in (0, 2):
+            pair = {"ref": build("tactic_ref", n, h, contacts), "new": build("tactic", n, h, contacts)}
+            for planner, state in pair.values():
+                for _ in range(10):
+                    planner.plan(state)
+            times = {"ref": [], "new": []}
+            reps = max(20, repeats * 800 // (n * h)) if n * h > 800 else repeats
+            for i in range(reps):
+                order = ("ref", "new") if i % 2 else ("new", "ref")
+                for name in order:
+                    planner, state = pair[name]
+                    t = time.perf_counter()
+                    planner.plan(state)
+                    times[name].append(time.perf_counter() - t)
+            ref_ms, new_ms = (float(np.median(times[k]) * 1e3) for k in ("ref", "new"))
+            rows.append(
+                {
+                    "n_particles": n,
+                    "horizon": h,
+                    "active_contacts": contacts,
+                    "steps_each": reps,
+                    "ref_median_ms": round(ref_ms, 3),
+                    "new_median_ms": round(new_ms, 3),
+                    "ratio_new_over_ref": round(new_ms / ref_ms, 3),
+                }
+            )
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ref", required=True, help="git ref to compare the working tree against")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 8, 1000, 30], help="pairs N H")
+    ap.add_argument("--repeats", type=int, default=300, help="steps per version at 100 x 8")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+    if len(args.sizes) % 2:
+        ap.error("--sizes takes pairs N H")
+    torch.set_num_threads(args.threads)
+    sizes = list(zip(args.sizes[::2], args.sizes[1::2], strict=True))
+    with tempfile.TemporaryDirectory() as tmp:
+        sha = export_ref(args.ref, Path(tmp))
+        sys.path.insert(0, tmp)
+        rows = compare(sizes, args.repeats)
+    head = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
+    dirty = bool(subprocess.run(["git", "status", "--porcelain", "tactic"], cwd=ROOT, capture_output=True, text=True).stdout.strip())
+    out = {
+        "benchmark": "planner_ab",
+        "ref": sha,
+        "new": head + ("+dirty" if dirty else ""),
+        "torch_threads": args.threads,
+        "results": rows,
+    }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
