@@ -62,7 +62,9 @@ def build(pkg: str, n: int, h: int, contacts: int):
         forces[[3, 8][:contacts]] = 20.0  # above F_safe: shaping and the QP both run
     state = bench.reaching_problem(robot, forces)
     cfg = mppi.MPPIConfig(n_particles=n, horizon=h)
-    planner = mppi.MPPI(robot, rollout.KinematicRollout(robot, cfg.dt), costs.KinematicCost(robot), cfg)
+    planner = mppi.MPPI(
+        robot, rollout.KinematicRollout(robot, cfg.dt), costs.KinematicCost(robot), cfg
+    )
     return planner, state
 
 
@@ -70,7 +72,10 @@ def compare(sizes, repeats: int) -> list[dict]:
     rows = []
     for n, h in sizes:
         for contacts in (0, 2):
-            pair = {"ref": build("tactic_ref", n, h, contacts), "new": build("tactic", n, h, contacts)}
+            pair = {
+                "ref": build("tactic_ref", n, h, contacts),
+                "new": build("tactic", n, h, contacts),
+            }
             for planner, state in pair.values():
                 for _ in range(10):
                     planner.plan(state)
@@ -117,7 +122,11 @@ def main(argv=None) -> None:
     head = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
     ).stdout.strip()
-    dirty = bool(subprocess.run(["git", "status", "--porcelain", "tactic"], cwd=ROOT, capture_output=True, text=True).stdout.strip())
+    dirty = bool(
+        subprocess.run(
+            ["git", "status", "--porcelain", "tactic"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    )
     out = {
         "benchmark": "planner_ab",
         "ref": sha,

@@ -155,7 +155,12 @@ class KinematicCost:
         if goal_pos is not None:
             gr = _goal_rotation(state.get(keys.GOAL_QUAT), q)
             c_pos, c_rot = ee_pose_cost(
-                rollout.get(R_EE_POS), rollout.get(R_EE_ROT), goal_pos.to(q), gr, c.sigma_p, c.sigma_r
+                rollout.get(R_EE_POS),
+                rollout.get(R_EE_ROT),
+                goal_pos.to(q),
+                gr,
+                c.sigma_p,
+                c.sigma_r,
             )
             out["ee_pos"] = (wk * c.w_ee_pos) * c_pos
             out["ee_rot"] = (wk * c.w_ee_rot) * c_rot

@@ -182,7 +182,9 @@ class MPPI:
         """
         return self._sample(*self._prepare(state))
 
-    def _sample(self, state: TensorDictBase, contacts: _Contacts | None) -> tuple[torch.Tensor, dict]:
+    def _sample(
+        self, state: TensorDictBase, contacts: _Contacts | None
+    ) -> tuple[torch.Tensor, dict]:
         """:meth:`sample` for a prepared state and its host-side contacts.
 
         The shaping matrix S acts on every perturbation and the noise is linear in its
@@ -193,7 +195,9 @@ class MPPI:
         try:
             L = np.linalg.cholesky(_host64(self.cov))
         except np.linalg.LinAlgError as err:
-            raise FloatingPointError(f"MPPI covariance is not positive definite: {self.cov}") from err
+            raise FloatingPointError(
+                f"MPPI covariance is not positive definite: {self.cov}"
+            ) from err
         info: dict = {}
         if sh.use_shaping and contacts is not None:
             L = _shaping_matrix_host(contacts.jn, contacts.forces, sh) @ L

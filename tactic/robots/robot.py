@@ -82,7 +82,11 @@ def _cross(a: torch.Tensor, b: torch.Tensor, dim: int = -1) -> torch.Tensor:
     b0, b1, b2 = b.unbind(dim)
     sub = torch.addcmul  # x * y - u * v as one product and one fused multiply-add
     return torch.stack(
-        [sub(a1 * b2, a2, b1, value=-1), sub(a2 * b0, a0, b2, value=-1), sub(a0 * b1, a1, b0, value=-1)],
+        [
+            sub(a1 * b2, a2, b1, value=-1),
+            sub(a2 * b0, a0, b2, value=-1),
+            sub(a0 * b1, a1, b0, value=-1),
+        ],
         dim,
     )
 
@@ -301,7 +305,9 @@ class Robot(torch.nn.Module):
         )
         nk = None
         if normals:
-            nk = torch.stack([(nrm[i] @ rots[l_].view(3, -1)).view(3, B) for i, l_ in enumerate(links)])
+            nk = torch.stack(
+                [(nrm[i] @ rots[l_].view(3, -1)).view(3, B) for i, l_ in enumerate(links)]
+            )
         return rots, pk, nk, axes, torch.stack(origins, 1), dep
 
     def _link_frames_general(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -498,7 +504,11 @@ class Robot(torch.nn.Module):
         # (d x n) . z, by components
         n0, n1, n2 = n_c[:, None, 0], n_c[:, None, 1], n_c[:, None, 2]
         d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
-        jn = (d1 * n2 - d2 * n1) * z[:, 0] + (d2 * n0 - d0 * n2) * z[:, 1] + (d0 * n1 - d1 * n0) * z[:, 2]
+        jn = (
+            (d1 * n2 - d2 * n1) * z[:, 0]
+            + (d2 * n0 - d0 * n2) * z[:, 1]
+            + (d0 * n1 - d1 * n0) * z[:, 2]
+        )
         return n_c, jn * dep
 
     def _taxel_frames_numpy(self, q: np.ndarray, idx):
