@@ -282,27 +282,31 @@ class MPPI:
         rescore = getattr(self.model, "rescore", None)  # two-fidelity models re-score top-M
         if rescore is not None:
             J = rescore(state, u, rollout, J, lambda r: self.total_cost(r, state))
-        if not bool(torch.isfinite(J).all()):
-            bad = (~torch.isfinite(J)).sum().item()
-            raise FloatingPointError(f"{bad} rollouts have non-finite cost; check the model")
         t3 = time.perf_counter()
         w = mppi_weights(J, c.temperature, c.normalize_costs)
-        mu_old = self.mu
-        self.mu = update_mean(mu_old, u, w, c.step_size_mean)
+        mu = update_mean(self.mu, u, w, c.step_size_mean)
         # acceleration perturbations of the particles around the old mean
-        d = u - mu_old
+        d = u - self.mu
         eta = torch.diff(d, dim=1, prepend=torch.zeros_like(d[:, :1])) / c.dt
-        self.cov = update_covariance(self.cov, eta, w, c.step_size_cov, c.kappa, c.full_covariance)
-        self.best = u[torch.argmin(J)].clone()
+        cov = update_covariance(self.cov, eta, w, c.step_size_cov, c.kappa, c.full_covariance)
+        best = torch.argmin(J)
+        # one host sync for the finiteness check and the statistics; the state is only
+        # updated once the costs are known to be finite
+        n_bad, j_min, j_mean, w_sq = torch.stack(
+            [(~torch.isfinite(J)).sum().to(J), J.min(), J.mean(), w.square().sum()]
+        ).tolist()
+        if n_bad:
+            raise FloatingPointError(f"{int(n_bad)} rollouts have non-finite cost; check the model")
+        self.mu, self.cov, self.best = mu, cov, u[best].clone()
         t4 = time.perf_counter()
         self.stats = {
             "sample_ms": (t1 - t0) * 1e3,
             "rollout_ms": (t2 - t1) * 1e3,
             "cost_ms": (t3 - t2) * 1e3,
             "update_ms": (t4 - t3) * 1e3,
-            "cost_min": float(J.min()),
-            "cost_mean": float(J.mean()),
-            "ess": float(1.0 / (w.square().sum())),
+            "cost_min": j_min,
+            "cost_mean": j_mean,
+            "ess": 1.0 / w_sq,
             **info,
         }
         return self.mu

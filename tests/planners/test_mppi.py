@@ -190,6 +190,22 @@ def test_rejects_nan_inputs(robot32):
         mppi.step(bad)
 
 
+def test_non_finite_costs_raise_and_leave_the_planner_unchanged(robot32):
+    mppi, state, _ = _reach_problem(robot32)
+    mppi.plan(state)
+    mu, cov = mppi.mu.clone(), mppi.cov.clone()
+
+    def bad_cost(rollout, st):
+        c = KinematicCost(robot32)(rollout, st)
+        c[3, 2] = float("nan")
+        return c
+
+    mppi.cost = bad_cost
+    with pytest.raises(FloatingPointError, match="1 rollouts have non-finite cost"):
+        mppi.plan(state)
+    assert torch.equal(mppi.mu, mu) and torch.equal(mppi.cov, cov)
+
+
 def test_actions_stay_inside_velocity_limits(robot32):
     cfg = MPPIConfig(init_std=200.0)  # absurd noise: everything must still be clipped
     mppi, state, _ = _reach_problem(robot32)
