@@ -9,6 +9,11 @@ size and contact count, and the ratio new / ref.
 
     OMP_NUM_THREADS=1 python scripts/bench_ab.py --ref bf8f8be
     OMP_NUM_THREADS=1 python scripts/bench_ab.py --ref HEAD~3 --sizes 100 8 --repeats 500
+    OMP_NUM_THREADS=1 python scripts/bench_ab.py --ref bf8f8be --kinematics
+
+``--kinematics`` times the robot's batched kinematics instead (end-effector pose, the
+rollout's planning kinematics with two frozen-normal contacts, positions + normals +
+Jacobians of two taxels) on (N * H, 7) random configurations.
 """
 
 from __future__ import annotations
@@ -68,6 +73,50 @@ def build(pkg: str, n: int, h: int, contacts: int):
     return planner, state
 
 
+def _interleave(fns: dict, reps: int) -> dict[str, float]:
+    """Median seconds of each function, called in alternating order ``reps`` times."""
+    times = {k: [] for k in fns}
+    names = list(fns)
+    for i in range(reps):
+        for name in names if i % 2 else names[::-1]:
+            t = time.perf_counter()
+            fns[name]()
+            times[name].append(time.perf_counter() - t)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def compare_kinematics(sizes, repeats: int) -> list[dict]:
+    rows = []
+    robots = {
+        pkg: importlib.import_module(f"{pkg}.robots").load_robot("kinova3").float()
+        for pkg in ("tactic_ref", "tactic")
+    }
+    idx, normals = torch.tensor([3, 8]), torch.nn.functional.normalize(torch.randn(2, 3), dim=-1)
+    for n, h in sizes:
+        q = torch.randn(n * h, 7)
+        reps = max(20, repeats * 800 // (n * h)) if n * h > 800 else repeats
+        ops = {
+            "ee_pose": lambda r, q=q: r.ee_pose(q),
+            "planning_kinematics_2": lambda r, q=q: r.planning_kinematics(q, idx, normals),
+            "taxel_kinematics_2": lambda r, q=q: r.taxel_kinematics(q, idx),
+        }
+        for op, fn in ops.items():
+            med = _interleave({k: (lambda r=r, fn=fn: fn(r)) for k, r in robots.items()}, reps)
+            ref_ms, new_ms = med["tactic_ref"] * 1e3, med["tactic"] * 1e3
+            rows.append(
+                {
+                    "op": op,
+                    "batch": [n, h],
+                    "calls_each": reps,
+                    "ref_median_ms": round(ref_ms, 3),
+                    "new_median_ms": round(new_ms, 3),
+                    "ratio_new_over_ref": round(new_ms / ref_ms, 3),
+                }
+            )
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
 def compare(sizes, repeats: int) -> list[dict]:
     rows = []
     for n, h in sizes:
@@ -79,16 +128,10 @@ def compare(sizes, repeats: int) -> list[dict]:
             for planner, state in pair.values():
                 for _ in range(10):
                     planner.plan(state)
-            times = {"ref": [], "new": []}
             reps = max(20, repeats * 800 // (n * h)) if n * h > 800 else repeats
-            for i in range(reps):
-                order = ("ref", "new") if i % 2 else ("new", "ref")
-                for name in order:
-                    planner, state = pair[name]
-                    t = time.perf_counter()
-                    planner.plan(state)
-                    times[name].append(time.perf_counter() - t)
-            ref_ms, new_ms = (float(np.median(times[k]) * 1e3) for k in ("ref", "new"))
+            fns = {k: (lambda p=p, s=s: p.plan(s)) for k, (p, s) in pair.items()}
+            med = _interleave(fns, reps)
+            ref_ms, new_ms = med["ref"] * 1e3, med["new"] * 1e3
             rows.append(
                 {
                     "n_particles": n,
@@ -110,6 +153,7 @@ def main(argv=None) -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 8, 1000, 30], help="pairs N H")
     ap.add_argument("--repeats", type=int, default=300, help="steps per version at 100 x 8")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--kinematics", action="store_true", help="time the robot kinematics")
     args = ap.parse_args(argv)
     if len(args.sizes) % 2:
         ap.error("--sizes takes pairs N H")
@@ -118,7 +162,7 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         sha = export_ref(args.ref, Path(tmp))
         sys.path.insert(0, tmp)
-        rows = compare(sizes, args.repeats)
+        rows = (compare_kinematics if args.kinematics else compare)(sizes, args.repeats)
     head = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
     ).stdout.strip()
@@ -128,7 +172,7 @@ def main(argv=None) -> None:
         ).stdout.strip()
     )
     out = {
-        "benchmark": "planner_ab",
+        "benchmark": "kinematics_ab" if args.kinematics else "planner_ab",
         "ref": sha,
         "new": head + ("+dirty" if dirty else ""),
         "torch_threads": args.threads,
