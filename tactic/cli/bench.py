@@ -33,7 +33,9 @@ def main(argv: list[str] | None = None) -> int:
         default=[100, 8, 1000, 30],
         help="pairs N H (default: 100 8 1000 30)",
     )
-    pl.add_argument("--repeats", type=int, default=30)
+    pl.add_argument(
+        "--repeats", type=int, default=None, help="timed steps per size (default: ~1.5 s worth)"
+    )
     pl.add_argument("--steps", type=int, default=60, help="closed-loop steps of the comparison")
     pl.add_argument("--no-peers", action="store_true", help="skip torchrl / pytorch_mppi")
     c = sub.add_parser("controller", help="latency breakdown of control steps in the Maze")
@@ -61,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         sizes = tuple(zip(args.sizes[::2], args.sizes[1::2], strict=True))
         res = {"tactic_k_step": bench_latency(sizes, args.repeats)}
         if not args.no_peers:
-            res["peers"] = bench_peers(sizes, max(5, args.repeats // 2), args.steps)
+            peer_repeats = 15 if args.repeats is None else max(5, args.repeats // 2)
+            res["peers"] = bench_peers(sizes, peer_repeats, args.steps)
     elif args.what == "controller":
         import dataclasses
 

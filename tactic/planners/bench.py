@@ -67,8 +67,16 @@ def reaching_problem(robot, forces: torch.Tensor | None = None) -> TensorDict:
     )
 
 
-def bench_latency(sizes=((100, 8), (1000, 30)), repeats: int = 30) -> list[dict]:
-    """Split latency of one TACTIC-K planning step (medians, ms)."""
+def bench_latency(
+    sizes=((100, 8), (1000, 30)), repeats: int | None = None, seconds: float = 1.5
+) -> list[dict]:
+    """Split latency of one TACTIC-K planning step (medians, ms).
+
+    Args:
+        repeats: timed steps per configuration; by default as many as fit in ``seconds``
+            (at least 30, at most 1000), so the median of a 2 ms step rests on hundreds of
+            samples and a brief slowdown of a shared machine does not move it.
+    """
     robot = load_robot("kinova3").float()
     rows = []
     for n, h in sizes:
@@ -79,11 +87,14 @@ def bench_latency(sizes=((100, 8), (1000, 30)), repeats: int = 30) -> list[dict]
             state = reaching_problem(robot, forces)
             cfg = MPPIConfig(n_particles=n, horizon=h)
             mppi = MPPI(robot, KinematicRollout(robot, cfg.dt), KinematicCost(robot), cfg)
+            t = time.perf_counter()
             for _ in range(5):
                 mppi.plan(state)
+            step = (time.perf_counter() - t) / 5
+            reps = repeats if repeats is not None else int(min(1000, max(30, seconds / step)))
             parts = {k: [] for k in ("sample_ms", "rollout_ms", "cost_ms", "update_ms")}
             total = []
-            for _ in range(repeats):
+            for _ in range(reps):
                 t = time.perf_counter()
                 mppi.plan(state)
                 total.append((time.perf_counter() - t) * 1e3)
@@ -94,6 +105,7 @@ def bench_latency(sizes=((100, 8), (1000, 30)), repeats: int = 30) -> list[dict]
                     "n_particles": n,
                     "horizon": h,
                     "active_contacts": contacts,
+                    "steps": reps,
                     "total_median_ms": float(np.median(total)),
                     "total_p90_ms": float(np.percentile(total, 90)),
                     **{
