@@ -37,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
         "--repeats", type=int, default=None, help="timed steps per size (default: ~1.5 s worth)"
     )
     pl.add_argument("--steps", type=int, default=60, help="closed-loop steps of the comparison")
+    pl.add_argument(
+        "--trials", type=int, default=3, help="seeded closed loops per planner (cost: mean)"
+    )
     pl.add_argument("--no-peers", action="store_true", help="skip torchrl / pytorch_mppi")
     c = sub.add_parser("controller", help="latency breakdown of control steps in the Maze")
     c.add_argument("--controller", default="tactic")
@@ -64,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         res = {"tactic_k_step": bench_latency(sizes, args.repeats)}
         if not args.no_peers:
             peer_repeats = 15 if args.repeats is None else max(5, args.repeats // 2)
-            res["peers"] = bench_peers(sizes, peer_repeats, args.steps)
+            res["peers"] = bench_peers(sizes, peer_repeats, args.steps, trials=args.trials)
     elif args.what == "controller":
         import dataclasses
 

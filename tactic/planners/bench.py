@@ -240,11 +240,18 @@ PEERS = {"tactic": _ours, "pytorch_mppi": _pytorch_mppi, "torchrl_mppi": _torchr
 
 
 def bench_peers(
-    sizes=((100, 8), (1000, 30)), repeats: int = 20, steps: int = 60, budget_ms: float | None = None
+    sizes=((100, 8), (1000, 30)),
+    repeats: int = 20,
+    steps: int = 60,
+    budget_ms: float | None = None,
+    trials: int = 3,
 ) -> list[dict]:
     """Latency per planning step and closed-loop reaching cost for an equal time budget.
 
     ``budget_ms`` per control step defaults to 1.5x our own median step time at that size.
+    The peers sample with torch's global generator, so each closed loop runs ``trials``
+    times with ``torch.manual_seed(trial)`` and the mean, min and max cost are reported
+    (ours is deterministic up to how many iterations fit in the budget).
     """
     robot = load_robot("kinova3").float()
     rows = []
@@ -258,22 +265,13 @@ def bench_peers(
             latency[name] = median_ms(lambda p=plan, s=st: p(s), repeats, warmup=3)
         budget = budget_ms or 1.5 * latency["tactic"]["median_ms"]
         for name in latency:
-            plan, commit, refinable = PEERS[name](robot, reaching_problem(robot), n, h)
-            st = reaching_problem(robot)
-            q = st.get(keys.Q).clone()
-            reach = _Reach(robot, st)
-            running, iters = 0.0, []
-            for _ in range(steps):
-                st.set(keys.Q, q)
-                t_end = time.perf_counter() + budget / 1e3
-                a, k = plan(st), 1
-                while refinable and time.perf_counter() < t_end:
-                    a, k = plan(st), k + 1
-                iters.append(k)
-                u = commit(a).reshape(7).clamp(-robot.qd_max, robot.qd_max)
-                q = q + 0.025 * u
-                running += float(reach.step_cost(q[None], u[None])[0])
-            p, _ = robot.ee_pose(q)
+            costs, errors, iters = [], [], []
+            for trial in range(trials):
+                torch.manual_seed(trial)
+                cost, err, it = _closed_loop(robot, name, n, h, steps, budget)
+                costs.append(cost)
+                errors.append(err)
+                iters.extend(it)
             rows.append(
                 {
                     "planner": name,
@@ -283,11 +281,35 @@ def bench_peers(
                     "step_p90_ms": latency[name]["p90_ms"],
                     "budget_ms": budget,
                     "iterations_per_step_mean": float(np.mean(iters)),
-                    "closed_loop_cost": running,
-                    "final_ee_error_m": float((p - st.get(keys.GOAL_POS)).norm()),
+                    "closed_loop_cost": float(np.mean(costs)),
+                    "closed_loop_cost_min": float(np.min(costs)),
+                    "closed_loop_cost_max": float(np.max(costs)),
+                    "trials": trials,
+                    "final_ee_error_m": float(np.mean(errors)),
                 }
             )
     return rows
+
+
+def _closed_loop(robot, name: str, n: int, h: int, steps: int, budget: float):
+    """One closed-loop reach with a per-step wall-clock budget: (cost, final EE error, iters)."""
+    plan, commit, refinable = PEERS[name](robot, reaching_problem(robot), n, h)
+    st = reaching_problem(robot)
+    q = st.get(keys.Q).clone()
+    reach = _Reach(robot, st)
+    running, iters = 0.0, []
+    for _ in range(steps):
+        st.set(keys.Q, q)
+        t_end = time.perf_counter() + budget / 1e3
+        a, k = plan(st), 1
+        while refinable and time.perf_counter() < t_end:
+            a, k = plan(st), k + 1
+        iters.append(k)
+        u = commit(a).reshape(7).clamp(-robot.qd_max, robot.qd_max)
+        q = q + 0.025 * u
+        running += float(reach.step_cost(q[None], u[None])[0])
+    p, _ = robot.ee_pose(q)
+    return running, float((p - st.get(keys.GOAL_POS)).norm()), iters
 
 
 def bench_controller(
