@@ -238,6 +238,8 @@ def apply_shaping(S: Tensor, delta: Tensor, check: bool = True) -> Tensor:
     """
     if check:
         _check_finite(perturbations=delta)
+    if S.ndim == 2:  # one S for everything: a flat GEMM (several times faster than 4-D)
+        return (delta.reshape(-1, S.shape[-1]) @ S.mT).view(delta.shape)
     return torch.matmul(delta, S.mT.unsqueeze(-3))
 
 
