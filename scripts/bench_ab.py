@@ -14,6 +14,14 @@ size and contact count, and the ratio new / ref.
 ``--kinematics`` times the robot's batched kinematics instead (end-effector pose, the
 rollout's planning kinematics with two frozen-normal contacts, positions + normals +
 Jacobians of two taxels) on (N * H, 7) random configurations.
+
+``--replay CONTROLLER`` checks that a change kept the math: one Maze episode is driven by
+the new controller and every observation is also fed to the ref's, and the largest action
+difference per step is printed. Learned controllers need ``tactic/models`` unchanged since
+the ref (their checkpoints name the ``tactic.models`` classes, which both versions then
+share).
+
+    OMP_NUM_THREADS=1 python scripts/bench_ab.py --ref bf8f8be --replay tactic --steps 40
 """
 
 from __future__ import annotations
@@ -44,9 +52,11 @@ def export_ref(ref: str, dest: Path) -> str:
         tar.extractall(dest, filter="data")
     pkg = dest / "tactic_ref"
     (dest / "tactic").rename(pkg)
+    (dest / "checkpoints").symlink_to(ROOT / "checkpoints")  # shipped weights, shared
+    bare = re.compile(r"^(\s*)import tactic$", re.M)  # keeps the name: tactic.__file__ etc.
     pattern = re.compile(r"\b(from|import) tactic(?=[.\s])")
     for path in pkg.rglob("*.py"):
-        text = path.read_text()
+        text = bare.sub(r"\1import tactic_ref as tactic", path.read_text())
         path.write_text(pattern.sub(r"\1 tactic_ref", text))
     sha = subprocess.run(
         ["git", "rev-parse", "--short", ref], cwd=ROOT, capture_output=True, text=True, check=True
@@ -117,6 +127,45 @@ def compare_kinematics(sizes, repeats: int) -> list[dict]:
     return rows
 
 
+def replay(name: str, steps: int, seed: int, ref: str) -> dict:
+    """Largest |a_new - a_ref| per step along one episode driven by the new controller."""
+    from tactic.envs import make
+    from tactic.planners.controller import CONTROLLERS, make_controller
+
+    unchanged = subprocess.run(["git", "diff", "--quiet", ref, "--", "tactic/models"], cwd=ROOT)
+    if unchanged.returncode == 0:  # share the model classes so the checkpoints load
+        import pkgutil
+
+        import tactic.models
+
+        names = ["tactic.models"] + [
+            f"tactic.models.{m.name}" for m in pkgutil.iter_modules(tactic.models.__path__)
+        ]
+        for mod in names:
+            sys.modules[mod.replace("tactic.", "tactic_ref.", 1)] = importlib.import_module(mod)
+    elif CONTROLLERS[name].uses_images:
+        raise SystemExit(f"tactic/models changed since {ref}: learned controllers cannot share")
+    old_ctrl = importlib.import_module("tactic_ref.planners.controller")
+    new, old = make_controller(name), old_ctrl.make_controller(name)
+    env = make("maze", seed=seed, images=CONTROLLERS[name].uses_images)
+    env.set_seed(seed)
+    td = env.reset()
+    goal = env.goal_observation() if new.needs_goal_observation else None
+    new.reset(goal)
+    old.reset(goal)
+    diffs = []
+    for _ in range(steps):
+        a_new = new(td.clone()).get("action")
+        a_old = old(td.clone()).get("action")
+        diffs.append(float((a_new - a_old).abs().max()))
+        td.set("action", a_new)
+        td = env.step(td)["next"]
+        if td.get("done").item():
+            break
+    env.close()
+    return {"controller": name, "seed": seed, "max_abs_action_diff_per_step": diffs}
+
+
 def compare(sizes, repeats: int) -> list[dict]:
     rows = []
     for n, h in sizes:
@@ -154,6 +203,9 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=300, help="steps per version at 100 x 8")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--kinematics", action="store_true", help="time the robot kinematics")
+    ap.add_argument("--replay", metavar="CONTROLLER", help="compare actions along an episode")
+    ap.add_argument("--steps", type=int, default=40, help="episode steps of --replay")
+    ap.add_argument("--seed", type=int, default=1, help="Maze seed of --replay")
     args = ap.parse_args(argv)
     if len(args.sizes) % 2:
         ap.error("--sizes takes pairs N H")
@@ -162,7 +214,10 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         sha = export_ref(args.ref, Path(tmp))
         sys.path.insert(0, tmp)
-        rows = (compare_kinematics if args.kinematics else compare)(sizes, args.repeats)
+        if args.replay:
+            rows = [replay(args.replay, args.steps, args.seed, args.ref)]
+        else:
+            rows = (compare_kinematics if args.kinematics else compare)(sizes, args.repeats)
     head = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
     ).stdout.strip()
@@ -172,7 +227,11 @@ def main(argv=None) -> None:
         ).stdout.strip()
     )
     out = {
-        "benchmark": "kinematics_ab" if args.kinematics else "planner_ab",
+        "benchmark": "replay_ab"
+        if args.replay
+        else "kinematics_ab"
+        if args.kinematics
+        else "planner_ab",
         "ref": sha,
         "new": head + ("+dirty" if dirty else ""),
         "torch_threads": args.threads,
