@@ -15,6 +15,9 @@ size and contact count, and the ratio new / ref.
 rollout's planning kinematics with two frozen-normal contacts, positions + normals +
 Jacobians of two taxels) on (N * H, 7) random configurations.
 
+``--count-ops`` counts the top-level tensor ops of one planning step instead (torch
+profiler; ops called inside other ops are not counted), which unlike time does not drift.
+
 ``--replay CONTROLLER`` checks that a change kept the math: one Maze episode is driven by
 the new controller and every observation is also fed to the ref's, and the largest action
 difference per step is printed. Learned controllers need ``tactic/models`` unchanged since
@@ -166,6 +169,33 @@ def replay(name: str, steps: int, seed: int, ref: str) -> dict:
     return {"controller": name, "seed": seed, "max_abs_action_diff_per_step": diffs}
 
 
+def count_ops(sizes) -> list[dict]:
+    """Top-level aten ops per planning step of each version (mean over 5 steps)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    rows = []
+    for n, h in sizes:
+        for contacts in (0, 2):
+            row = {"n_particles": n, "horizon": h, "active_contacts": contacts}
+            for key, pkg in (("ref_ops", "tactic_ref"), ("new_ops", "tactic")):
+                planner, state = build(pkg, n, h, contacts)
+                for _ in range(5):
+                    planner.plan(state)
+                with profile(activities=[ProfilerActivity.CPU]) as prof:
+                    for _ in range(5):
+                        planner.plan(state)
+                top = 0
+                for e in prof.events():
+                    parent = e.cpu_parent
+                    while parent is not None and not parent.name.startswith("aten::"):
+                        parent = parent.cpu_parent
+                    top += e.name.startswith("aten::") and parent is None
+                row[key] = top / 5
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
+    return rows
+
+
 def compare(sizes, repeats: int) -> list[dict]:
     rows = []
     for n, h in sizes:
@@ -203,6 +233,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=300, help="steps per version at 100 x 8")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--kinematics", action="store_true", help="time the robot kinematics")
+    ap.add_argument("--count-ops", action="store_true", help="count tensor ops per step")
     ap.add_argument("--replay", metavar="CONTROLLER", help="compare actions along an episode")
     ap.add_argument("--steps", type=int, default=40, help="episode steps of --replay")
     ap.add_argument("--seed", type=int, default=1, help="Maze seed of --replay")
@@ -216,6 +247,8 @@ def main(argv=None) -> None:
         sys.path.insert(0, tmp)
         if args.replay:
             rows = [replay(args.replay, args.steps, args.seed, args.ref)]
+        elif args.count_ops:
+            rows = count_ops(sizes)
         else:
             rows = (compare_kinematics if args.kinematics else compare)(sizes, args.repeats)
     head = subprocess.run(
