@@ -52,7 +52,10 @@ def export_ref(ref: str, dest: Path) -> str:
     with open(archive, "wb") as fh:
         subprocess.run(["git", "archive", ref, "tactic"], cwd=ROOT, stdout=fh, check=True)
     with tarfile.open(archive) as tar:
-        tar.extractall(dest, filter="data")
+        if hasattr(tarfile, "data_filter"):  # Python >= 3.11.4 / 3.12
+            tar.extractall(dest, filter="data")
+        else:  # our own git archive of tactic/ only
+            tar.extractall(dest)
     pkg = dest / "tactic_ref"
     (dest / "tactic").rename(pkg)
     (dest / "checkpoints").symlink_to(ROOT / "checkpoints")  # shipped weights, shared

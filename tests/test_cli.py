@@ -191,3 +191,33 @@ def test_eval_workers_reproduce_the_serial_run(tmp_path):
         )
         rb = json.loads((tmp_path / "par" / "episodes" / "tactic-k" / f"{seed}.json").read_text())
         assert ra["steps"] == rb["steps"] and ra["final_goal_dist"] == rb["final_goal_dist"]
+
+
+def test_bench_ab_compares_a_git_ref_with_the_working_tree(tmp_path):
+    """scripts/bench_ab.py: HEAD exported under another name runs beside the working tree."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    if subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    spec = importlib.util.spec_from_file_location("bench_ab", root / "scripts" / "bench_ab.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.export_ref("HEAD", tmp_path)
+    text = (tmp_path / "tactic_ref" / "planners" / "mppi.py").read_text()
+    assert "from tactic_ref." in text and "from tactic." not in text
+    sys.path.insert(0, str(tmp_path))
+    try:
+        rows = mod.compare([(8, 3)], repeats=3)
+        ops = mod.count_ops([(8, 3)])
+    finally:
+        sys.path.remove(str(tmp_path))
+        for name in [m for m in sys.modules if m == "tactic_ref" or m.startswith("tactic_ref.")]:
+            del sys.modules[name]
+    assert [r["active_contacts"] for r in rows] == [0, 2]
+    assert all(r["ref_median_ms"] > 0 and r["new_median_ms"] > 0 for r in rows)
+    # the working tree may differ from HEAD, but both count a non-trivial step
+    assert all(o["ref_ops"] > 50 and o["new_ops"] > 50 for o in ops)
