@@ -29,7 +29,7 @@ from tactic.benchmarks import median_ms
 from tactic.planners.costs import (
     KinematicCost,
     KinematicCostConfig,
-    _quat_to_matrix,
+    _goal_rotation,
     action_cost,
     ee_pose_cost,
     joint_limit_cost,
@@ -129,7 +129,7 @@ class _Reach:
         self.cfg = KinematicCostConfig(w_coll=0.0)
         self.robot = robot
         self.goal_pos = state.get(keys.GOAL_POS)
-        self.goal_rot = _quat_to_matrix(state.get(keys.GOAL_QUAT))
+        self.goal_rot = _goal_rotation(state.get(keys.GOAL_QUAT), self.goal_pos)
 
     def step_cost(self, q: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         c = self.cfg

@@ -58,10 +58,10 @@ def ee_pose_cost(
         pos: (..., 3) m. rot: (..., 3, 3). goal_pos: (3,). goal_rot: (3, 3), a rotation.
     """
     c_pos = (pos - goal_pos).square().sum(-1) / sigma_p**2
-    # ||I - R_g^T R||_F^2 = 3 - 2 tr(R_g^T R) + ||R_g^T R||_F^2 and, R_g being a rotation,
-    # ||R_g^T R||_F = ||R||_F and tr(R_g^T R) = <R_g, R>_F: elementwise, no batched 3 x 3
-    # products (this holds for any R, rotation or not)
-    c_rot = (rot.square().sum((-1, -2)) - 2 * (rot * goal_rot).sum((-1, -2)) + 3) / sigma_r**2
+    # R_g being a rotation, I - R_g^T R = R_g^T (R_g - R) has the norm of R_g - R: the same
+    # value elementwise (for any R), with no batched 3 x 3 products and no cancellation
+    # near the goal
+    c_rot = (goal_rot - rot).square().sum((-1, -2)) / sigma_r**2
     return c_pos, c_rot
 
 
@@ -118,7 +118,9 @@ class KinematicCostConfig:
     sigma_p: float = 0.1  # sigma_p, m
     sigma_r: float = 1.0  # sigma_R
     f_safe: float = 15.0  # F_safe, N
-    f_min: float = 2.0  # f_min, N: active contacts
+    # f_min, N: active contacts, for states without the planner's (keys.PLAN_CONTACT_*): with
+    # them the cost follows the planner's contacts, the ones the rollout's rows belong to
+    f_min: float = 2.0
     # k_spr, N/m: spring of the force model, fit offline from simulated Maze pushes by
     # `python scripts/fit_spring.py --pushes 48 --seed 0` (checkpoints/k_spr_maze.json)
     k_spr: float = 226.5
@@ -182,11 +184,17 @@ class KinematicCost:
 
 def _goal_rotation(quat: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     """Goal rotation (3, 3) from a (4,) quaternion, built on the host (a 20-op tensor
-    program for nine numbers otherwise); batched quaternions use :func:`_quat_to_matrix`."""
+    program for nine numbers otherwise); batched quaternions use :func:`_quat_to_matrix`.
+
+    The quaternion is normalised first, so the goal is an exact rotation, which
+    :func:`ee_pose_cost` relies on (a float32 quaternion is unit only to about 1e-7).
+    """
     if quat.ndim != 1:
         return _quat_to_matrix(torch.nn.functional.normalize(quat.to(like), dim=-1))
     w, x, y, z = quat.tolist()
     norm = math.sqrt(w * w + x * x + y * y + z * z)  # a unit quaternion: an exact rotation
+    if not norm > 1e-12:
+        raise ValueError(f"the goal quaternion must be non-zero and finite, got {quat.tolist()}")
     w, x, y, z = w / norm, x / norm, y / norm, z / norm
     rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],

@@ -195,9 +195,8 @@ class MPPI:
         try:
             L = np.linalg.cholesky(_host64(self.cov))
         except np.linalg.LinAlgError as err:
-            raise FloatingPointError(
-                f"MPPI covariance is not positive definite: {self.cov}"
-            ) from err
+            msg = f"MPPI covariance is not positive definite: {self.cov}"
+            raise torch.linalg.LinAlgError(msg) from err
         info: dict = {}
         if sh.use_shaping and contacts is not None:
             L = _shaping_matrix_host(contacts.jn, contacts.forces, sh) @ L
@@ -237,15 +236,17 @@ class MPPI:
         return self._prepare(state)[0]
 
     def _prepare(self, state: TensorDictBase) -> tuple[TensorDictBase, _Contacts | None]:
-        idx = state.get(keys.PLAN_CONTACT_IDX, None)
-        if idx is not None:  # prepared already
-            f, jn = state.get(keys.PLAN_CONTACT_FORCE), state.get(keys.PLAN_CONTACT_JN)
-            return state, _Contacts(idx.cpu().numpy(), _host64(f), _host64(jn))
         q, forces = state.get(keys.Q), state.get(keys.TACTILE)
         qn, fn = _host64(q), _host64(forces)
         if not (np.isfinite(qn).all() and np.isfinite(fn).all()):
             _validate("q", q)
             _validate("forces", forces)
+        idx = state.get(keys.PLAN_CONTACT_IDX, None)
+        if idx is not None:  # prepared already
+            idx = idx.cpu().numpy()
+            f = state.get(keys.PLAN_CONTACT_FORCE, None)
+            f = fn[idx] if f is None else _host64(f)
+            return state, _Contacts(idx, f, _host64(state.get(keys.PLAN_CONTACT_JN)))
         active = np.flatnonzero(fn > self.cfg.shaping.f_min)
         if active.size == 0:
             return state, None
@@ -273,6 +274,7 @@ class MPPI:
         """
         c = self.cfg
         t0 = time.perf_counter()
+        qp_before = self._qp
         state, contacts = self._prepare(state)
         u, info = self._sample(state, contacts)
         t1 = time.perf_counter()
@@ -296,6 +298,7 @@ class MPPI:
             [(~torch.isfinite(J)).sum().to(J), J.min(), J.mean(), w.square().sum()]
         ).tolist()
         if n_bad:
+            self._qp = qp_before  # leave the planner as it was
             raise FloatingPointError(f"{int(n_bad)} rollouts have non-finite cost; check the model")
         self.mu, self.cov, self.best = mu, cov, u[best].clone()
         t4 = time.perf_counter()

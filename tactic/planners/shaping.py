@@ -8,10 +8,13 @@ Implements Sec. "Contact-Aware Action Sampling" and Appendix C of the paper:
 3. shaping ``S = sigma_force_eff G_force + sigma_null_eff G_null`` applied to every perturbation;
 4. for contacts with ``f_k >= F_safe``: per rollout and step,
    ``argmin_y ||y - d||^2  s.t.  J_viol (mu + y) >= 0``  (rows oriented so ``Jn u > 0`` separates),
-   solved by enumerating all ``2^K`` active sets in one batched tensor program.
+   solved by enumerating all ``2^K`` active sets for every sample at once (two GEMMs).
 
-All functions are pure, batched over leading dimensions, and follow their inputs' device and
-dtype. Inputs containing NaN or inf raise ``ValueError`` (this costs one host sync per check).
+The functions are pure and follow their inputs' device and dtype. ``contact_projectors``,
+``shaping_matrix`` and ``apply_shaping`` batch over leading dimensions. ``step_shaping_matrix``
+and the QP's set-up serve one control step: they work on K x n matrices, so they run in
+float64 NumPy on the host and copy their results to the device. Inputs containing NaN or
+inf raise ``ValueError`` (this costs one host sync per check).
 
 Examples:
     >>> Jn = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -458,11 +461,11 @@ class SafetyQP:
 
     def _correction(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """``z - x`` (..., n) for points ``x`` and the (...) mask of violating ones."""
-        A = self.A.to(x)
         xf = x.reshape(-1, x.shape[-1])  # (M, n)
         eps = torch.finfo(x.dtype).eps
         rel = self.tol if self.tol is not None else 1000 * eps
-        if A.shape[0] > self.max_enum:
+        if self.A.shape[0] > self.max_enum:
+            A = self.A.to(x)
             modified = (xf @ A.mT < 0).any(-1)  # (M,)
             corr = torch.zeros_like(xf)
             if bool(modified.any()):  # only violating samples go to the solver

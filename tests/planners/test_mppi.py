@@ -1,6 +1,7 @@
 """MPPI update rules, the kinematic rollout model, costs and the receding-horizon loop."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from tactic import keys
 from tactic.planners.controller import CONTROLLERS, PlannerModule, make_controller
 from tactic.planners.costs import (
     KinematicCost,
+    KinematicCostConfig,
     discounted_sum,
     ee_pose_cost,
     joint_limit_cost,
@@ -84,6 +86,30 @@ def test_cost_terms_against_hand_values():
     # ||I - R||_F^2 = 4 (1 - cos theta) for a rotation by theta
     assert cr.item() == pytest.approx(4 * (1 - math.cos(0.3)), rel=1e-5)
     assert discounted_sum(torch.ones(1, 3), 0.5).item() == pytest.approx(1.75)
+
+
+def test_rotation_cost_equals_its_definition_and_goal_quaternions_are_normalised():
+    from tactic.planners.costs import _goal_rotation, _quat_to_matrix
+
+    gen = torch.Generator().manual_seed(4)
+    quats = torch.nn.functional.normalize(
+        torch.randn(6, 4, generator=gen, dtype=torch.float64), dim=-1
+    )
+    R = _quat_to_matrix(quats)  # (6, 3, 3) rotations
+    Rg = _goal_rotation(quats[0], R)
+    eye = torch.eye(3, dtype=torch.float64)
+    ref = (eye - Rg.mT @ R).square().sum((-1, -2))  # ||I - R_g^T R||_F^2, as in the paper
+    _, c_rot = ee_pose_cost(torch.zeros(6, 3), R, torch.zeros(3), Rg, 0.1, 1.0)
+    torch.testing.assert_close(c_rot, ref, atol=1e-12, rtol=0)
+    # near the goal in float32 the cost stays non-negative and close to the exact value
+    tiny = _quat_to_matrix(torch.tensor([1.0, 1e-4, 0.0, 0.0], dtype=torch.float64))[None]
+    _, c32 = ee_pose_cost(torch.zeros(1, 3), tiny.float(), torch.zeros(3), eye.float())
+    exact = (eye - tiny).square().sum((-1, -2))
+    assert float(c32) >= 0 and abs(float(c32) - float(exact)) < 1e-9
+    # a scaled quaternion is the same goal; a zero one is an error
+    torch.testing.assert_close(_goal_rotation(3.0 * quats[1], R), _goal_rotation(quats[1], R))
+    with pytest.raises(ValueError, match="non-zero"):
+        _goal_rotation(torch.zeros(4), R)
 
 
 def test_spring_forces_compression_and_release():
@@ -200,10 +226,12 @@ def test_non_finite_costs_raise_and_leave_the_planner_unchanged(robot32):
         c[3, 2] = float("nan")
         return c
 
+    best, qp = mppi.best.clone(), mppi._qp
     mppi.cost = bad_cost
     with pytest.raises(FloatingPointError, match="1 rollouts have non-finite cost"):
         mppi.plan(state)
     assert torch.equal(mppi.mu, mu) and torch.equal(mppi.cov, cov)
+    assert torch.equal(mppi.best, best) and mppi._qp is qp
 
 
 def test_actions_stay_inside_velocity_limits(robot32):
@@ -263,7 +291,7 @@ def test_every_particle_and_the_executed_action_respect_the_safety_cone(robot32)
 def test_sample_equals_the_composition_of_its_stages(robot32):
     """Folding S into the noise factor on the host gives the documented pipeline:
     noise -> shape_perturbations -> special particles -> clip -> safety QP -> scaling."""
-    from tactic.planners.shaping import ShapingConfig, safety_projection, shape_perturbations
+    from tactic.planners.shaping import safety_projection, shape_perturbations
 
     mppi, state, _ = _reach_problem(robot32)
     forces = torch.zeros(22)
@@ -271,6 +299,7 @@ def test_sample_equals_the_composition_of_its_stages(robot32):
     state.set(keys.TACTILE, forces)
     gen = torch.Generator().manual_seed(5)
     mppi.mu = 0.2 * torch.randn(mppi.cfg.horizon, 7, generator=gen)
+    mppi.best = 0.3 * torch.randn(mppi.cfg.horizon, 7, generator=gen)
     a = torch.randn(7, 7, generator=gen)
     mppi.cov = a @ a.T + 0.5 * torch.eye(7)
     u, info = mppi.sample(state)
@@ -280,12 +309,54 @@ def test_sample_equals_the_composition_of_its_stages(robot32):
     jn = prepared.get(keys.PLAN_CONTACT_JN).double()
     f = prepared.get(keys.PLAN_CONTACT_FORCE).double()
     mu = mppi.mu.double()
+    sh = mppi.cfg.shaping
     delta = mppi.noise.sample(torch.linalg.cholesky(mppi.cov.double()))
-    shaped = shape_perturbations(delta, mu, jn, f, ShapingConfig(use_qp=False)).delta
+    shaped = shape_perturbations(delta, mu, jn, f, replace(sh, use_qp=False)).delta
     ref = mu + shaped
-    ref[0] = mu
+    ref[0], ref[1] = mu, mppi.best.double()
     qd = robot32.qd_max.double()
     ref = torch.clamp(ref, -qd, qd)
-    ref, _ = safety_projection(ref, torch.zeros(7, dtype=torch.float64), jn[f >= 15.0])
+    ref, _ = safety_projection(ref, torch.zeros(7, dtype=torch.float64), jn[f >= sh.f_safe])
     ref = ref * (qd / ref.abs()).amin(-1, keepdim=True).clamp(max=1.0)
-    torch.testing.assert_close(u.double(), ref, atol=2e-4, rtol=1e-4)
+    torch.testing.assert_close(u.double(), ref, atol=1e-4, rtol=1e-5)  # float32 QP
+
+
+def test_prepared_states_are_validated_and_keep_their_contacts(robot32):
+    """A state from prepare() plans like the raw one; its inputs are still checked, and
+    one without the force entry (older planners wrote none) falls back to the taxels."""
+    mppi, state, _ = _reach_problem(robot32)
+    forces = torch.zeros(22)
+    forces[[2, 9]] = torch.tensor([30.0, 5.0])
+    state.set(keys.TACTILE, forces)
+    prepared = mppi.prepare(state)
+    assert prepared is not state and keys.PLAN not in state.keys()
+    torch.testing.assert_close(prepared.get(keys.PLAN_CONTACT_FORCE), torch.tensor([30.0, 5.0]))
+    u_raw, _ = mppi.sample(state)
+    u_prep, _ = mppi.sample(prepared)
+    torch.testing.assert_close(u_prep, u_raw, atol=1e-5, rtol=0)
+    older = prepared.clone()
+    del older[keys.PLAN_CONTACT_FORCE]
+    torch.testing.assert_close(mppi.sample(older)[0], u_prep)
+    bad = prepared.clone()
+    q = bad.get(keys.Q).clone()
+    q[0] = float("nan")
+    bad.set(keys.Q, q)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        mppi.plan(bad)
+
+
+def test_cost_follows_the_planners_contacts(robot32):
+    """With the planner's contacts in the state the spring cost uses their forces; without,
+    it selects the same taxels by its own f_min."""
+    mppi, state, _ = _reach_problem(robot32)
+    forces = torch.zeros(22)
+    forces[[3, 8]] = torch.tensor([40.0, 12.0])
+    state.set(keys.TACTILE, forces)
+    prepared = mppi.prepare(state)
+    u = 0.3 * torch.randn(6, 5, 7, generator=torch.Generator().manual_seed(2))
+    rollout = mppi.model.rollout(prepared, u)
+    cost = KinematicCost(robot32, KinematicCostConfig(delta_max=0.2))  # 40 N stays above F_safe
+    with_plan = cost.terms(rollout, prepared)["active"]
+    without = cost.terms(rollout, state)["active"]
+    torch.testing.assert_close(with_plan, without)
+    assert bool((with_plan > 0).any())

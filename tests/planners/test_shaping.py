@@ -278,6 +278,19 @@ def test_qp_fallback_above_cap_matches_enumeration():
     assert float(((mu + y_enum) @ A.T).min()) >= -1e-9
 
 
+def test_qp_project_equals_the_perturbation_form():
+    """``SafetyQP(A).project(x)`` is the QP around mu = 0, the planner's form."""
+    d, mu, A = _instance("random", seed=12)
+    qp = shaping.SafetyQP(A)
+    x = mu + d
+    z, modified = qp.project(x)
+    y, modified_ref = qp(x, torch.zeros(7, dtype=F64))
+    torch.testing.assert_close(z, y, atol=0, rtol=0)
+    assert torch.equal(modified, modified_ref)
+    y_mu, _ = qp(d, mu)
+    torch.testing.assert_close(z, mu + y_mu, atol=1e-12, rtol=0)
+
+
 def test_qp_no_constraints_and_all_feasible():
     d, mu = torch.randn(4, 3, 7), torch.randn(3, 7)
     y, modified = safety_projection(d, mu, torch.zeros(0, 7))

@@ -162,6 +162,13 @@ def test_general_axis_path_equals_the_z_axis_fast_path(robot):
         slow = general.planning_kinematics(q, idx, normals)
         for a, b in zip(fast, slow, strict=True):
             torch.testing.assert_close(a, b, atol=1e-12, rtol=0)
+    # the single-configuration host path too (the general robot goes through torch)
+    for a, b in zip(
+        robot.contact_rows_numpy(q[0, 0].numpy(), idx.numpy()),
+        general.contact_rows_numpy(q[0, 0].numpy(), idx.numpy()),
+        strict=True,
+    ):
+        np.testing.assert_allclose(a, b, atol=1e-12)
 
 
 def test_jacobian_matches_finite_differences(robot):
