@@ -264,14 +264,17 @@ class Robot(torch.nn.Module):
         parent-to-joint offset (see :meth:`_chain`), cached (refreshed after ``.to()``)."""
         cache = getattr(self, "_chain_cache", None)
         if cache is None or cache[0] is not self._fixed:
-            f = self._fixed
-            consts = []
-            for j in range(len(f)):
-                Fr, Fp = f[j, :3, :3], f[j, :3, 3]
-                consts.append(torch.stack([Fr[:, 0], Fr[:, 1], Fr[:, 1], -Fr[:, 0], Fr[:, 2], Fp]))
-            cache = (self._fixed, consts)
+            with torch.inference_mode(False):  # ordinary tensors, also if first built there
+                cache = (self._fixed, self._build_chain_constants())
             self._chain_cache = cache
         return cache[1]
+
+    def _build_chain_constants(self) -> list[torch.Tensor]:
+        consts = []
+        for F in self._fixed:
+            Fr, Fp = F[:3, :3], F[:3, 3]
+            consts.append(torch.stack([Fr[:, 0], Fr[:, 1], Fr[:, 1], -Fr[:, 0], Fr[:, 2], Fp]))
+        return consts
 
     def _ee_soa(self, RT: torch.Tensor, p: torch.Tensor, shp) -> tuple[torch.Tensor, torch.Tensor]:
         """End-effector pose from the last link's column-first (3, 3, B) rotation and (3, B)
@@ -287,7 +290,8 @@ class Robot(torch.nn.Module):
         cache = getattr(self, "_ee_cache", None)
         if cache is None or cache[0] is not self._ee_offset:
             off = self._ee_offset
-            cache = (off, (off[:3, 3].contiguous(), off[:3, :3].T.contiguous()))
+            with torch.inference_mode(False):  # ordinary tensors, also if first built there
+                cache = (off, (off[:3, 3].contiguous(), off[:3, :3].T.contiguous()))
             self._ee_cache = cache
         return cache[1]
 

@@ -360,3 +360,25 @@ def test_cost_follows_the_planners_contacts(robot32):
     without = cost.terms(rollout, state)["active"]
     torch.testing.assert_close(with_plan, without)
     assert bool((with_plan > 0).any())
+
+
+def test_planning_leaves_ordinary_tensors_and_differentiable_kinematics():
+    """plan() runs under inference_mode, but nothing it leaves behind is an inference tensor:
+    the planner's state can be modified in place and the robot's FK caches (first built
+    inside the planner) still carry gradients."""
+    from tactic.robots import load_robot
+
+    robot = load_robot("kinova3").float()  # fresh: its caches are built inside plan()
+    mppi, state, _ = _reach_problem(robot)
+    forces = torch.zeros(22)
+    forces[[2, 9]] = 30.0
+    state.set(keys.TACTILE, forces)
+    mu = mppi.plan(state)
+    assert not any(t.is_inference() for t in (mu, mppi.mu, mppi.cov, mppi.best))
+    mppi.mu[0] += 0.1  # in place, outside inference mode
+    a = mppi.step(state)
+    assert not a.is_inference() and torch.isfinite(a).all()
+    q = state.get(keys.Q).clone().requires_grad_(True)
+    p, _ = robot.ee_pose(q)
+    p.sum().backward()
+    assert q.grad is not None and torch.isfinite(q.grad).all() and q.grad.abs().sum() > 0
