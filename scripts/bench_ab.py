@@ -89,6 +89,18 @@ def build(pkg: str, n: int, h: int, contacts: int):
     return planner, state
 
 
+def _report(head: dict, ref_ms: float, new_ms: float) -> dict:
+    """One result row (also printed to stderr as it comes)."""
+    row = {
+        **head,
+        "ref_median_ms": round(ref_ms, 3),
+        "new_median_ms": round(new_ms, 3),
+        "ratio_new_over_ref": round(new_ms / ref_ms, 3),
+    }
+    print(json.dumps(row), file=sys.stderr, flush=True)
+    return row
+
+
 def _interleave(fns: dict, reps: int) -> dict[str, float]:
     """Median seconds of each function, called in alternating order ``reps`` times."""
     times = {k: [] for k in fns}
@@ -119,17 +131,8 @@ def compare_kinematics(sizes, repeats: int) -> list[dict]:
         for op, fn in ops.items():
             med = _interleave({k: (lambda r=r, fn=fn: fn(r)) for k, r in robots.items()}, reps)
             ref_ms, new_ms = med["tactic_ref"] * 1e3, med["tactic"] * 1e3
-            rows.append(
-                {
-                    "op": op,
-                    "batch": [n, h],
-                    "calls_each": reps,
-                    "ref_median_ms": round(ref_ms, 3),
-                    "new_median_ms": round(new_ms, 3),
-                    "ratio_new_over_ref": round(new_ms / ref_ms, 3),
-                }
-            )
-            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+            head = {"op": op, "batch": [n, h], "calls_each": reps}
+            rows.append(_report(head, ref_ms, new_ms))
     return rows
 
 
@@ -214,18 +217,8 @@ def compare(sizes, repeats: int) -> list[dict]:
             fns = {k: (lambda p=p, s=s: p.plan(s)) for k, (p, s) in pair.items()}
             med = _interleave(fns, reps)
             ref_ms, new_ms = med["ref"] * 1e3, med["new"] * 1e3
-            rows.append(
-                {
-                    "n_particles": n,
-                    "horizon": h,
-                    "active_contacts": contacts,
-                    "steps_each": reps,
-                    "ref_median_ms": round(ref_ms, 3),
-                    "new_median_ms": round(new_ms, 3),
-                    "ratio_new_over_ref": round(new_ms / ref_ms, 3),
-                }
-            )
-            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+            head = {"n_particles": n, "horizon": h, "active_contacts": contacts}
+            rows.append(_report({**head, "steps_each": reps}, ref_ms, new_ms))
     return rows
 
 
