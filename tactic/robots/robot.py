@@ -458,8 +458,6 @@ class Robot(torch.nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Positions (..., K, 3), outward normals (..., K, 3) and Jacobians (..., K, 3, n)."""
         self._check(q)
-        if q.ndim == 1 and q.device.type == "cpu" and self._z_axes:
-            return self._taxel_kinematics_single(q, idx)
         if not self._z_axes:
             return self._taxel_kinematics_general(q, idx)[0]
         _, pk, nk, z, o, dep = self._taxel_frames_soa(q, idx)  # z, o: (3, n, B)
@@ -470,28 +468,6 @@ class Robot(torch.nn.Module):
         J = cols.permute(3, 0, 1, 2).reshape(*shp, K, 3, self.n_dof)
         return pk.permute(2, 0, 1).reshape(*shp, K, 3), nk.permute(2, 0, 1).reshape(*shp, K, 3), J
 
-    def _taxel_kinematics_single(self, q: torch.Tensor, idx=None):
-        """:meth:`taxel_kinematics` for one configuration (n,), in float64 NumPy.
-
-        The planner needs the contact kinematics at q_t once per control step; for a single
-        configuration a tensor program is all per-op overhead (about 80 ops), NumPy on 3 x 3
-        arrays is several times faster. Same math as the batched path (tested equal).
-        """
-        out = self.taxel_kinematics_numpy(q.detach().cpu().double().numpy(), idx)
-        like = self._fixed
-        return tuple(torch.from_numpy(a).to(like) for a in out)
-
-    def taxel_kinematics_numpy(self, q: np.ndarray, idx=None):
-        """Taxel positions (K, 3), outward normals (K, 3) and Jacobians (K, 3, n) at one
-        configuration ``q`` (n,), as float64 NumPy arrays (see :meth:`taxel_kinematics`)."""
-        if not self._z_axes:
-            qt = torch.as_tensor(q, dtype=self._fixed.dtype, device=self._fixed.device)
-            out = self._taxel_kinematics_general(qt, idx)[0]
-            return tuple(a.detach().cpu().double().numpy() for a in out)
-        pk, nk, z, o, dep = self._taxel_frames_numpy(q, idx)
-        cols = np.cross(z[None], pk[:, None] - o[None]) * dep[..., None]  # (K, n, 3)
-        return pk, nk, np.ascontiguousarray(cols.transpose(0, 2, 1))
-
     def contact_rows_numpy(self, q: np.ndarray, idx) -> tuple[np.ndarray, np.ndarray]:
         """Contact normals (K, 3) (the paper's: negated outward pad normals) and normal
         Jacobian rows (K, n) of taxels ``idx`` at one configuration ``q`` (n,), float64.
@@ -499,9 +475,11 @@ class Robot(torch.nn.Module):
         ``Jn_kj = n_k . (z_j x (p_k - o_j))`` as a triple product, without the (K, 3, n)
         Jacobian; this is what a planner needs once per control step.
         """
-        if not self._z_axes:
-            _, n_out, J = self.taxel_kinematics_numpy(q, idx)
-            return -n_out, np.einsum("kc,kcj->kj", -n_out, J)
+        if not self._z_axes:  # the general torch path, for one configuration
+            qt = torch.as_tensor(q, dtype=self._fixed.dtype, device=self._fixed.device)
+            _, n_out, J = self._taxel_kinematics_general(qt, idx)[0]
+            n_c = -n_out.detach().cpu().double().numpy()
+            return n_c, np.einsum("kc,kcj->kj", n_c, J.detach().cpu().double().numpy())
         pk, nk, z, o, dep = self._taxel_frames_numpy(q, idx)
         n_c = -nk
         d = pk[:, None, :] - o[None]  # (K, n, 3)

@@ -100,8 +100,8 @@ def test_batched_shapes_subsets_and_dtypes(robot):
         robot.taxel_jacobians(q[..., :6])
 
 
-def test_single_configuration_path_equals_the_batched_one(robot):
-    """One configuration (n,) goes through a NumPy path; it must equal the batched program."""
+def test_single_configuration_equals_the_batched_one(robot):
+    """One configuration (n,) gives the batched result without its batch dimension."""
     q = torch.tensor(_random_q(robot, 4, seed=5))
     for qi in q:
         for idx in (None, [0, 7, 21], torch.tensor([12])):
