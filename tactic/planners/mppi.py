@@ -270,8 +270,8 @@ class MPPI:
         """One MPPI iteration from ``state``; returns the (H, n) updated mean sequence.
 
         Call :meth:`step` for the receding-horizon use (plan, take the first action, shift).
-        The iteration runs under ``torch.inference_mode`` (no autograd bookkeeping: about
-        15 % less per-op overhead than ``no_grad`` at N = 100, H = 8); the planner's state
+        The iteration runs under ``torch.inference_mode`` (no autograd bookkeeping: a step
+        at N = 100, H = 8 took 11-14 % less time than under ``no_grad``); the planner's state
         (mean, covariance, best sequence) is stored as ordinary tensors, so callers may use
         and modify it freely.
         """

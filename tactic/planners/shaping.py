@@ -97,7 +97,7 @@ def _check_finite(**tensors: Tensor) -> None:
         raise ValueError(f"{', '.join(bad)} contains NaN or inf values")
 
 
-def force_weights(f: Tensor, f_sat: float, check: bool = True) -> Tensor:
+def force_weights(f: Tensor, f_sat: float) -> Tensor:
     """Contact weights ``rho = clamp(f / F_sat, 0, 1)``.
 
     Args:
@@ -109,13 +109,12 @@ def force_weights(f: Tensor, f_sat: float, check: bool = True) -> Tensor:
     """
     if not f_sat > 0:
         raise ValueError(f"f_sat must be positive, got {f_sat}")
-    if check:
-        _check_finite(forces=f)
+    _check_finite(forces=f)
     return (f / f_sat).clamp(0.0, 1.0)
 
 
 def contact_projectors(
-    Jn: Tensor, rho: Tensor, eps: float = 1e-4, mask: Tensor | None = None, check: bool = True
+    Jn: Tensor, rho: Tensor, eps: float = 1e-4, mask: Tensor | None = None
 ) -> tuple[Tensor, Tensor]:
     """Contact-normal filter ``G_force`` and its complement ``G_null = I - G_force``.
 
@@ -135,8 +134,7 @@ def contact_projectors(
     """
     if not eps > 0:
         raise ValueError(f"eps must be positive, got {eps}")
-    if check:
-        _check_finite(Jn=Jn, rho=rho)
+    _check_finite(Jn=Jn, rho=rho)
     k, n = Jn.shape[-2], Jn.shape[-1]
     w = rho.to(Jn).clamp_min(0.0).sqrt()  # (..., K)
     if mask is not None:
@@ -520,7 +518,6 @@ def shape_perturbations(
     Jn: Tensor,
     forces: Tensor,
     cfg: ShapingConfig | None = None,
-    check: bool = True,
 ) -> ShapedPerturbations:
     """Contact-aware sampling for one MPC step: active set, shaping, safety projection.
 
@@ -536,8 +533,6 @@ def shape_perturbations(
             cast to ``delta``'s dtype and device, like ``forces``.
         forces: (K_all,) taxel normal forces in Newtons.
         cfg: hyper-parameters (paper defaults).
-        check: raise on NaN / inf inputs (one host sync); callers that validated them
-            already pass False.
 
     Returns:
         :class:`ShapedPerturbations` with the final (N, H, n) perturbations.
@@ -549,8 +544,7 @@ def shape_perturbations(
             f"Jn must be (K_all, n) and forces (K_all,); got {tuple(Jn.shape)}, "
             f"{tuple(forces.shape)}"
         )
-    if check:
-        _check_finite(forces=forces, Jn=Jn, perturbations=delta, mu=mu)
+    _check_finite(forces=forces, Jn=Jn, perturbations=delta, mu=mu)  # one host sync
     active = forces > cfg.f_min  # (K_all,)
     violating = active & (forces >= cfg.f_safe)  # (K_all,)
     if cfg.use_shaping:
