@@ -202,18 +202,23 @@ def test_closed_loop_reaches_in_free_space(robot32):
     assert (p - goal).norm() < 0.03
 
 
+def _with_bad_q(state, joint: int, value: float):
+    """A copy of ``state`` whose joint ``joint`` is ``value`` (NaN or inf)."""
+    bad = state.clone()
+    q = bad.get(keys.Q).clone()
+    q[joint] = value
+    bad.set(keys.Q, q)
+    return bad
+
+
 def test_rejects_nan_inputs(robot32):
     mppi, state, _ = _reach_problem(robot32)
     bad = state.clone()
     bad.set(keys.TACTILE, torch.full((22,), float("nan")))
     with pytest.raises(ValueError, match="NaN or inf"):
         mppi.step(bad)
-    bad = state.clone()
-    q = bad.get(keys.Q).clone()
-    q[2] = float("inf")
-    bad.set(keys.Q, q)
     with pytest.raises(ValueError, match="NaN or inf"):
-        mppi.step(bad)
+        mppi.step(_with_bad_q(state, 2, float("inf")))
 
 
 def test_non_finite_costs_raise_and_leave_the_planner_unchanged(robot32):
@@ -337,12 +342,8 @@ def test_prepared_states_are_validated_and_keep_their_contacts(robot32):
     older = prepared.clone()
     del older[keys.PLAN_CONTACT_FORCE]
     torch.testing.assert_close(mppi.sample(older)[0], u_prep)
-    bad = prepared.clone()
-    q = bad.get(keys.Q).clone()
-    q[0] = float("nan")
-    bad.set(keys.Q, q)
     with pytest.raises(ValueError, match="NaN or inf"):
-        mppi.plan(bad)
+        mppi.plan(_with_bad_q(prepared, 0, float("nan")))
 
 
 def test_cost_follows_the_planners_contacts(robot32):
