@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import re
 import subprocess
@@ -70,9 +71,18 @@ def export_ref(ref: str, dest: Path) -> str:
     return sha
 
 
+def bench_module(pkg: str):
+    """The planner benchmark module of ``pkg``: ``bench.planner`` (``planners.bench`` in
+    versions before the one ``tactic/bench`` package)."""
+    for name in (f"{pkg}.bench.planner", f"{pkg}.planners.bench"):
+        if importlib.util.find_spec(name.rsplit(".", 1)[0]) and importlib.util.find_spec(name):
+            return importlib.import_module(name)
+    raise ModuleNotFoundError(f"{pkg} has neither bench.planner nor planners.bench")
+
+
 def build(pkg: str, n: int, h: int, contacts: int):
-    """A TACTIC-K planner and the benchmark state of ``pkg.planners.bench``."""
-    bench = importlib.import_module(f"{pkg}.planners.bench")
+    """A TACTIC-K planner and the benchmark state of ``pkg``'s planner benchmark."""
+    bench = bench_module(pkg)
     mppi = importlib.import_module(f"{pkg}.planners.mppi")
     rollout = importlib.import_module(f"{pkg}.planners.rollout")
     costs = importlib.import_module(f"{pkg}.planners.costs")

@@ -8,6 +8,7 @@ difference per step. The recording holds tensors only (``torch.load(weights_only
 
     python scripts/replay_record.py record --controller tactic-k --steps 40 --out rec_k.pt
     python scripts/replay_record.py check rec_k.pt
+    python scripts/replay_record.py check rec_k.pt --mppi w_smooth=0
 """
 
 from __future__ import annotations
@@ -59,11 +60,13 @@ def record(controller: str, steps: int, seed: int, out: Path) -> dict:
     return {"recorded_steps": len(actions), "out": str(out), "commit": rec["commit"]}
 
 
-def check(path: Path) -> dict:
+def check(path: Path, mppi: dict | None = None) -> dict:
     from tactic.planners.controller import make_controller
+    from tactic.planners.mppi import MPPIConfig
 
     rec = torch.load(path, weights_only=True)
-    policy = make_controller(rec["controller"])
+    options = {"mppi": MPPIConfig(**mppi)} if mppi else {}
+    policy = make_controller(rec["controller"], **options)
     goal = rec["goal"]
     policy.reset(TensorDict(goal, batch_size=[]) if goal is not None else None)
     diffs = []
@@ -75,6 +78,7 @@ def check(path: Path) -> dict:
         "seed": rec["seed"],
         "recorded_at": rec["commit"],
         "checked_at": _commit(),
+        "mppi_overrides": mppi or {},
         "steps": len(diffs),
         "max_abs_action_diff": max(diffs),
         "max_abs_action_diff_per_step": diffs,
@@ -91,12 +95,19 @@ def main(argv=None) -> None:
     r.add_argument("--out", type=Path, required=True)
     c = sub.add_parser("check")
     c.add_argument("path", type=Path)
+    c.add_argument(
+        "--mppi",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="MPPIConfig overrides, e.g. w_smooth=0 to switch off a later, intended change",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.cmd == "record":
         res = record(args.controller, args.steps, args.seed, args.out)
     else:
-        res = check(args.path)
+        res = check(args.path, {k: float(v) for k, v in (a.split("=", 1) for a in args.mppi)})
     print(json.dumps(res))
 
 

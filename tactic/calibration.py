@@ -191,12 +191,12 @@ class PushConfig:
 def _push_config(env, rng: np.random.Generator, cfg: PushConfig) -> np.ndarray:
     """A configuration between the Maze start and goal postures, jittered, within limits."""
     a, b = np.asarray(env.cfg.q_start_nominal), np.asarray(env.cfg.q_goal_nominal)
-    q = a + rng.uniform(0, 1) * (b - a) + rng.uniform(-1, 1, 7) * cfg.config_spread
+    q = a + rng.uniform(0, 1) * (b - a) + rng.uniform(-1, 1, len(a)) * cfg.config_spread
     return np.clip(q, env.robot.q_min.numpy(), env.robot.q_max.numpy())
 
 
 def _arm_touches_scene(env) -> bool:
-    robot = env.skin._is_robot
+    robot = env.skin.is_robot
     m, d = env.model, env.data
     for c in d.contact[: d.ncon]:
         r1, r2 = robot[m.geom_bodyid[c.geom1]], robot[m.geom_bodyid[c.geom2]]
@@ -217,7 +217,7 @@ def _touching_base(env, parked, p_xy, nh, k, probes=(0.001, 0.01)):
     def place(s: float) -> np.ndarray:
         bases = parked.copy()
         bases[0, :2] = p_xy + nh * s
-        env._place_poles(bases)
+        env.place_poles(bases)
         mujoco.mj_forward(env.model, env.data)
         return bases[0].copy()
 
@@ -248,10 +248,10 @@ def _setup_push(env, rng: np.random.Generator, cfg: PushConfig, group: str | Non
     robot, ix = env.robot, env.ix
     n_poles = len(ix.pole_mocap)
     mujoco.mj_resetData(env.model, env.data)
-    parked = env._parking(np.arange(n_poles))
-    env._place_poles(parked)
+    parked = env.parking(np.arange(n_poles))
+    env.place_poles(parked)
     q0 = _push_config(env, rng, cfg)
-    env._set_arm(q0)
+    env.set_arm(q0)
     if _arm_touches_scene(env):
         return None
     qt = torch.as_tensor(q0, dtype=torch.float64)
@@ -276,7 +276,7 @@ def _setup_push(env, rng: np.random.Generator, cfg: PushConfig, group: str | Non
             continue
         bases = parked.copy()
         bases[0] = base
-        env._place_poles(bases)
+        env.place_poles(bases)
         mujoco.mj_forward(env.model, env.data)
         if not _arm_touches_scene(env):
             return q0, int(k), base
@@ -304,14 +304,15 @@ def simulate_pushes(
         n_pushes: pushes to simulate.
         seed: scenario seed.
         cfg: push parameters.
-        env: a Maze environment to reuse (``make("maze", images=False)`` when None).
+        env: a Maze environment to reuse (``make("maze-v0", images=False)`` when None: the
+            22-pad hardware skin the shipped k_spr was fitted for).
         progress: show a progress bar over the pushes.
 
     Returns:
         Arrays over P pushes and T + 1 recorded states (index 0 before the first command):
-        ``q`` (P, T+1, 7) measured joint positions in rad (float64 from the simulator),
-        ``q_cmd`` (P, T+1, 7) the integrated command (the planner's kinematic rollout),
-        ``u`` (P, T, 7) commands in rad/s, ``force`` (P, T+1, N_s) skin readings in N,
+        ``q`` (P, T+1, n) measured joint positions in rad (float64 from the simulator),
+        ``q_cmd`` (P, T+1, n) the integrated command (the planner's kinematic rollout),
+        ``u`` (P, T, n) commands in rad/s, ``force`` (P, T+1, N_s) skin readings in N,
         ``unsensed`` (P, T+1) contact force outside every pad in N, ``taxel`` (P,) the pad the
         pole was placed in front of, ``pole`` (P, 3) pole base position in m, ``height``
         (P,) height of that pad's centre at the start in m, ``dt`` () control period in s.
@@ -322,7 +323,7 @@ def simulate_pushes(
     from tactic.envs import make
 
     cfg = cfg or PushConfig()
-    env = env or make("maze", seed=seed, images=False)
+    env = env or make("maze-v0", seed=seed, images=False)
     env.reset()
     robot, ix, dt = env.robot, env.ix, env.cfg.control_dt
     T = round(cfg.duration / dt)
@@ -339,10 +340,8 @@ def simulate_pushes(
         else:
             raise RuntimeError(f"push {i}: no usable configuration in {cfg.max_tries} draws")
         q0, k, base = setup
-        env.controller.reset(q0)
-        env.skin.reset(rng)
-        env._steps, env._time = 0, 0.0
-        zero = TensorDict({keys.ACTION: torch.zeros(7)}, batch_size=[])
+        env.begin_episode(q0, rng)
+        zero = TensorDict({keys.ACTION: torch.zeros(robot.n_dof)}, batch_size=[])
         for _ in range(round(cfg.settle / dt)):
             env.step(zero)
         q = env.data.qpos[ix.robot_qpos].copy()
@@ -442,7 +441,7 @@ def fit_from_pushes(
     Args:
         pushes: output of :func:`simulate_pushes`; simulated with ``n_pushes``/``seed``/``cfg``
             when None.
-        robot: kinematics (``load_robot("kinova3")`` when None).
+        robot: kinematics (``load_robot()``, the default robot, when None).
         f_min: N, contact onset threshold.
         plot_path: where to save a PNG of ``F - F_onset`` vs compression with the fit.
 
@@ -456,7 +455,7 @@ def fit_from_pushes(
     """
     from tactic.robots import load_robot
 
-    robot = robot or load_robot("kinova3")
+    robot = robot or load_robot()
     if pushes is None:
         pushes = simulate_pushes(n_pushes, seed, cfg, progress=progress)
     s = push_samples(pushes, robot, f_min, "q")

@@ -57,9 +57,7 @@ def check_file(path: str | Path, what: str = "checkpoint") -> Path:
     return p
 
 
-def resolve_checkpoint(
-    path: str | Path | None, role: str, required: bool = True
-) -> Path | None:
+def resolve_checkpoint(path: str | Path | None, role: str, required: bool = True) -> Path | None:
     """The checkpoint file to load for ``role`` (a key of :data:`SHIPPED`).
 
     Args:

@@ -58,9 +58,7 @@ class Entry(Generic[T]):
         params = sig.parameters.values()
         if any(p.kind is p.VAR_KEYWORD for p in params):
             return None
-        return [
-            p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
-        ]
+        return [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
 
 
 class Registry(Generic[T]):
@@ -122,8 +120,7 @@ class Registry(Generic[T]):
             bad = sorted(set(kwargs) - set(accepted))
             if bad:
                 raise TypeError(
-                    f"{self.kind} {name!r} got unknown option(s) {bad}; "
-                    f"it accepts: {accepted}"
+                    f"{self.kind} {name!r} got unknown option(s) {bad}; it accepts: {accepted}"
                 )
         return e.build(**kwargs)
 

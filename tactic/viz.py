@@ -20,12 +20,19 @@ def _plt():
 
 
 def save_figure(fig, path, dpi: int | None = 110) -> Path:
-    """Lay out, write (creating the folder) and close a matplotlib figure; returns the path."""
-    fig.tight_layout()
+    """Lay out, write (creating the folder) and close a matplotlib figure; returns the path.
+
+    The file is written to a temporary name and renamed, so a killed run leaves no torn image.
+    """
+    from tactic.eval.files import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    _plt().close(fig)
+    try:
+        fig.tight_layout()
+        with atomic_path(path, keep_suffix=True) as tmp:  # matplotlib picks the format by suffix
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        _plt().close(fig)
     return path
 
 

@@ -15,16 +15,12 @@ torch.set_num_threads(1)
 def robot():
     from tactic.robots import load_robot
 
-    return load_robot("kinova3")
+    return load_robot()
 
 
 @pytest.fixture(scope="session")
 def scene(robot):
-    """Compiled Maze scene (with taxel sites) and its index."""
-    import mujoco
+    """The arm's compiled scene (with taxel sites): (model, data, index)."""
+    from tactic.envs.scene import compile_arm_scene
 
-    from tactic.envs.scene import SceneConfig, build_spec, index_scene
-
-    cfg = SceneConfig()
-    model = build_spec(robot, cfg).compile()
-    return model, mujoco.MjData(model), index_scene(model, robot, cfg.n_poles)
+    return compile_arm_scene(robot)

@@ -125,7 +125,7 @@ def test_contact_onset():
 def test_one_simulated_push_gives_a_positive_spring():
     from tactic.envs import make
 
-    env = make("maze", seed=0, images=False)
+    env = make("maze-v0", seed=0, images=False)  # the 22-pad skin the k_spr fit is for
     cfg = PushConfig()
     pushes = simulate_pushes(1, seed=0, cfg=cfg, env=env)
     T = round(cfg.duration / env.cfg.control_dt)
@@ -135,7 +135,9 @@ def test_one_simulated_push_gives_a_positive_spring():
     assert pushes["force"][0, 0].max() == 0  # and not at the start
     res = fit_from_pushes(pushes, robot=env.robot)
     assert res["n_pushes"] == 1 and res["pads"] == [k]
-    assert res["n"] > 10 and res["k_spr"] > 0 and res["r2"] > 0.9
+    # 10 samples: the contact slides off the pad's edge after step 29 and is then (correctly,
+    # since the pad-frame fix of Skin.attribute) unsensed
+    assert res["n"] >= 10 and res["k_spr"] > 0 and res["r2"] > 0.9
     t0 = contact_onset(pushes["force"][0, :, k])
     d = compression_from_trajectory(pushes["q"][0], t0, robot=env.robot, taxel=k)
     assert d.max() > 1e-3  # m

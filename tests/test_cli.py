@@ -120,6 +120,8 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
                 "eval",
                 "--suite",
                 "maze-ablations",
+                "--task",
+                "maze-v0",  # the shipped checkpoints' task
                 "--episodes",
                 "1",
                 "--max-steps",
@@ -134,7 +136,7 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
     )
     report = (out / "report.md").read_text()
     assert report.count("\n## ") == 7  # six paper tables + the cost of the run
-    for label in ("tactic-k@maze-dynamic", "tactic@maze-dynamic"):
+    for label in ("tactic-k@maze-v0-dynamic", "tactic@maze-v0-dynamic"):
         assert f"| {label} | 1 |" in report
         assert (out / "episodes" / label / "5.json").exists()
     assert "| tactic | " in report.split("## Cost of the run")[1]
@@ -221,3 +223,13 @@ def test_bench_ab_compares_a_git_ref_with_the_working_tree(tmp_path):
     assert all(r["ref_median_ms"] > 0 and r["new_median_ms"] > 0 for r in rows)
     # the working tree may differ from HEAD, but both count a non-trivial step
     assert all(o["ref_ops"] > 50 and o["new_ops"] > 50 for o in ops)
+
+
+def test_eval_suite_reports_variants_whose_models_do_not_fit_the_task(tmp_path):
+    """On the redesigned Maze (168-pad skin) the shipped 22-taxel models are reported, not run."""
+    out = tmp_path / "sanity"
+    args = ["eval", "--suite", "maze-ablations", "--episodes", "1", "--max-steps", "2"]
+    assert main([*args, "--seed", "5", "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    assert "| tactic-k | 1 |" in report
+    assert "**tactic not run**" in report and "another skin layout" in report

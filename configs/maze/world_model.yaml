@@ -30,7 +30,7 @@ trainer:
 model:
   class_path: tactic.models.WorldModel
   init_args:
-    backbone: dinov3
+    backbone: dinov3          # a name in tactic.models.encoders.BACKBONES
     backbone_path: checkpoints/dinov3-vits16-pretrain-lvd1689m
     freeze_backbone: true     # DINOv3 features as in the paper; projections and heads train
     pool: cls_mean

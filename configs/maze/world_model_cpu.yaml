@@ -3,7 +3,8 @@
 # Same objective and structure as the paper's model (world_model.yaml); smaller parts: a small
 # ViT trained from scratch instead of DINOv3, a 2-block / 128-wide predictor instead of 6 / 384
 # (N = 10 particles roll out H = 8 steps in about 15 ms on this 2-core CPU).
-# Action statistics, image size, L and H are linked from the DataModule (tactic.cli.fit).
+# Action statistics, image size, taxel count, L and H are linked from the DataModule
+# (tactic.cli.fit); n_dof is the length of the action statistics (the dataset's robot).
 seed_everything: 0
 trainer:
   max_epochs: 10
@@ -29,7 +30,7 @@ trainer:
 model:
   class_path: tactic.models.WorldModel
   init_args:
-    backbone: vit
+    backbone: vit             # a name in tactic.models.encoders.BACKBONES
     vit_patch_size: 16        # 4 x 4 patches of a 64 px image
     vit_dim: 64
     vit_depth: 2

@@ -26,7 +26,7 @@ trainer:
 model:
   class_path: tactic.models.WorldModel
   init_args:
-    backbone: vit
+    backbone: vit             # a name in tactic.models.encoders.BACKBONES
     vit_patch_size: 16        # 4 x 4 patches of a 64 px image
     vit_dim: 64
     vit_depth: 2

@@ -15,7 +15,7 @@ import sys
 
 # verb -> (module, one-line help)
 VERBS = {
-    "demo": ("tactic.cli.demo", "run the full TACTIC controller in the Maze (shipped checkpoints)"),
+    "demo": ("tactic.cli.demo", "run the full TACTIC controller in the Maze (a few episodes)"),
     "fit": ("tactic.cli.fit", "train a model with LightningCLI (fit/validate/test/predict)"),
     "render": ("tactic.cli.render", "render one observation panel of a task"),
     "eval": ("tactic.cli.eval", "closed-loop evaluation of named controllers (SR, TTC, FV, jerk)"),
@@ -41,9 +41,44 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class _CurrentStderr(logging.StreamHandler):
+    """A handler writing to whatever ``sys.stderr`` is at the time of the record (tests and
+    notebooks swap it; a handler bound to the stream of its first call would write to a
+    closed file)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:  # StreamHandler.__init__ assigns it
+        pass
+
+
+def _log_to_stderr() -> None:
+    root = logging.getLogger()
+    if not any(isinstance(h, _CurrentStderr) for h in root.handlers):
+        handler = _CurrentStderr()
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+        root.addHandler(handler)
+    if root.level > logging.INFO or root.level == logging.NOTSET:
+        root.setLevel(logging.INFO)
+    # Lightning gives its loggers their own handler on the stderr of import time when the root
+    # had none then; route them through the root's instead (one format, the current stderr)
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
+        lg = logging.getLogger(name)
+        for h in list(lg.handlers):
+            if type(h) is logging.StreamHandler:
+                lg.removeHandler(h)
+        lg.propagate = True
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    _log_to_stderr()
     parser = _parser()
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()

@@ -1,30 +1,35 @@
-"""``tactic bench``: timing benchmarks, printed as JSON.
+"""``tactic bench``: timing benchmarks, printed as JSON (the code: :mod:`tactic.bench`).
 
 tactic bench kinematics            # taxel Jacobians for (100, 8) configurations
 tactic bench env                   # Maze step with and without images
 tactic bench kinematics --device cuda --batch 1000 30
+tactic bench planner               # TACTIC-K planning step, and peers side by side
+tactic bench controller --controller tactic --all-full
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+
+from tactic.cli.options import (
+    VerbParser,
+    add_checkpoint_options,
+    checkpoint_dir,
+    checkpoint_kwargs,
+    positive_int,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tactic import benchmarks as b
+    from tactic.bench.timing import machine
 
-    p = argparse.ArgumentParser(
-        prog="tactic bench",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = VerbParser(prog="tactic bench", description=__doc__)
     sub = p.add_subparsers(dest="what", required=True)
     k = sub.add_parser("kinematics", help="batched FK and taxel Jacobians")
-    k.add_argument("--batch", type=int, nargs="+", default=[100, 8])
+    k.add_argument("--batch", type=positive_int, nargs="+", default=[100, 8])
     k.add_argument("--device", default="cpu")
     k.add_argument("--dtype", default="float32", choices=["float32", "float64"])
-    k.add_argument("--repeats", type=int, default=50)
+    k.add_argument("--repeats", type=positive_int, default=50)
     pl = sub.add_parser("planner", help="TACTIC-K planning step, and peers side by side")
     pl.add_argument(
         "--sizes",
@@ -43,23 +48,24 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--no-peers", action="store_true", help="skip torchrl / pytorch_mppi")
     c = sub.add_parser("controller", help="latency breakdown of control steps in the Maze")
     c.add_argument("--controller", default="tactic")
-    c.add_argument("--steps", type=int, default=120)
-    c.add_argument("--world-model", default=None)
-    c.add_argument("--draft", default=None)
-    c.add_argument("--value", default=None)
+    c.add_argument("--steps", type=positive_int, default=120)
+    c.add_argument("--task", default="maze")
+    add_checkpoint_options(c)
     c.add_argument(
         "--all-full",
         action="store_true",
         help="also time the full model scoring every particle (no two-fidelity)",
     )
     e = sub.add_parser("env", help="Maze environment step")
-    e.add_argument("--steps", type=int, default=100)
-    e.add_argument("--image-size", type=int, default=64)
+    e.add_argument("--steps", type=positive_int, default=100)
+    e.add_argument("--image-size", type=positive_int, default=64)
     args = p.parse_args(argv)
     if args.what == "kinematics":
-        res = b.bench_kinematics(tuple(args.batch), args.device, args.dtype, args.repeats)
+        from tactic.bench.kinematics import bench_kinematics
+
+        res = bench_kinematics(tuple(args.batch), args.device, args.dtype, args.repeats)
     elif args.what == "planner":
-        from tactic.planners.bench import bench_latency, bench_peers
+        from tactic.bench.planner import bench_latency, bench_peers
 
         if len(args.sizes) % 2:
             p.error("--sizes takes pairs N H")
@@ -69,17 +75,38 @@ def main(argv: list[str] | None = None) -> int:
             peer_repeats = 15 if args.repeats is None else max(5, args.repeats // 2)
             res["peers"] = bench_peers(sizes, peer_repeats, args.steps, trials=args.trials)
     elif args.what == "controller":
-        import dataclasses
+        res = _controller(p, args)
+    else:
+        from tactic.bench.env import bench_env
 
-        from tactic.planners.bench import bench_controller
-        from tactic.planners.hybrid import HybridConfig
+        res = bench_env(args.steps, args.image_size)
+    print(json.dumps({"benchmark": args.what, "machine": machine(), "results": res}, indent=2))
+    return 0
 
-        kw = {"world_model": args.world_model, "draft": args.draft, "value": args.value}
-        res = {"two_fidelity": bench_controller(args.controller, args.steps, **kw)}
+
+def _controller(p: VerbParser, args) -> dict:
+    import dataclasses
+
+    from tactic.bench.planner import bench_controller
+    from tactic.cli.options import CHECKPOINT_OPTIONS
+    from tactic.eval.experiment import unused_checkpoints
+    from tactic.planners.controller import CONTROLLERS
+    from tactic.planners.hybrid import HybridConfig
+
+    if args.controller not in CONTROLLERS:
+        p.error(f"unknown controller {args.controller!r}; known: {sorted(CONTROLLERS)}")
+    try:
+        kw = checkpoint_kwargs(args)
+    except (OSError, ValueError) as e:
+        p.error(str(e))
+    unused = unused_checkpoints([args.controller], kw)
+    if unused:
+        p.error(f"{args.controller} takes no {', '.join(CHECKPOINT_OPTIONS[k][0] for k in unused)}")
+    with checkpoint_dir(args.checkpoints):
+        res = {"two_fidelity": bench_controller(args.controller, args.steps, task=args.task, **kw)}
         if args.all_full:
             full = dataclasses.replace(HybridConfig(), two_fidelity=False)
-            res["all_full"] = bench_controller(args.controller, args.steps, hybrid=full, **kw)
-    else:
-        res = b.bench_env(args.steps, args.image_size)
-    print(json.dumps({"benchmark": args.what, "machine": b.machine(), "results": res}, indent=2))
-    return 0
+            res["all_full"] = bench_controller(
+                args.controller, args.steps, task=args.task, hybrid=full, **kw
+            )
+    return res

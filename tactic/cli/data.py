@@ -58,15 +58,15 @@ def main(argv: list[str] | None = None) -> int:
             if args.plot:
                 log.info("wrote %s", plot_info(store, args.plot))
         elif args.cmd == "stats":
-            from tactic.data.collect import write_stats
             from tactic.data.report import format_info
+            from tactic.data.stats import write_stats
 
             write_stats(args.path)
             print(format_info(EpisodeStore(args.path)))
         elif args.cmd == "plan-stats":
             import dataclasses
 
-            from tactic.data.planner import RRTConfig, free_vs_contact
+            from tactic.data.rrt import RRTConfig, free_vs_contact
 
             cfg = RRTConfig()
             if args.max_iters:

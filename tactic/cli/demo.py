@@ -2,35 +2,45 @@
 
     tactic demo                      # 2 episodes, shipped checkpoints, outputs in demo/
     tactic demo --episodes 5 --out /tmp/demo --controller tactic-k
+    tactic demo --checkpoints ~/lab/ckpts                 # another checkpoint directory
+    tactic demo --world-model wm.ckpt --draft draft.ckpt  # your own checkpoints
 
-Loads the shipped checkpoints from ``checkpoints/`` (world model, draft model, IQL value,
-self-collision classifier), prints the SR / TTC / FV table, and writes the force and
+Loads the shipped checkpoints (world model, draft model, IQL value, self-collision
+classifier) unless told otherwise, prints the SR / TTC / FV table, and writes the force and
 goal-distance plot and a short video of the first episode (with the taxel-force overlay).
+It is ``tactic eval`` with the demo's defaults.
 """
 
 from __future__ import annotations
 
-import argparse
+from tactic.cli.options import (
+    VerbParser,
+    add_checkpoint_options,
+    checkpoint_argv,
+    nonnegative_int,
+    positive_int,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="tactic demo",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = VerbParser(prog="tactic demo", description=__doc__)
     p.add_argument("--controller", default="tactic")
-    p.add_argument("--episodes", type=int, default=2)
-    p.add_argument("--seed", type=int, default=1000, help="first seed (held-out layouts)")
-    p.add_argument("--max-steps", type=int, default=400, help="episode limit (10 s at 40 Hz)")
+    p.add_argument("--episodes", type=positive_int, default=2)
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=1000, help="first seed (held-out layouts)"
+    )
+    p.add_argument(
+        "--max-steps", type=positive_int, default=400, help="episode limit (10 s at 40 Hz)"
+    )
     p.add_argument("--out", default="demo")
     p.add_argument("--no-video", action="store_true")
+    add_checkpoint_options(p)
     args = p.parse_args(argv)
     from tactic.cli import eval as eval_cli
 
     eval_args = [
         "--task",
-        "maze",
+        "maze-v0",  # the shipped checkpoints were trained on the original Maze (22-pad skin)
         "--controller",
         args.controller,
         "--episodes",
@@ -41,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out,
         "--max-steps",
         str(args.max_steps),
+        *checkpoint_argv(args),
     ]
     if not args.no_video:
         eval_args.append("--video")

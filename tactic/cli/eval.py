@@ -9,231 +9,208 @@ Writes to ``--out``: ``results.json`` (summary per controller, with steps/s), ``
 are not rerun, so a stopped run continues where it was), a force / goal-distance plot of the
 first episode per controller and, with ``--video``, an mp4 of it with the taxel-force
 overlay; suites also write ``report.md`` (a table per paper table and the cost of the run).
-``--workers N`` runs episodes in N spawned processes (each with ``--threads`` torch
-threads); results equal a serial run's. Prints a markdown table.
+
+Each episode record carries what produced it (task, controller, seed, episode cap,
+checkpoint SHA-256s, tactic version and source hash): a rerun into the same ``--out`` with
+other settings is refused with what differs, or reruns those episodes with
+``--overwrite-stale`` (which also reruns unreadable records). Every file is written
+atomically. ``--workers N`` runs episodes in N spawned processes (each with ``--threads``
+torch threads); results equal a serial run's. Ctrl-C (SIGINT) or SIGTERM cancels the queued
+episodes, stops the workers and writes the summary of the finished ones. Prints a markdown
+table.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
+import signal
 from pathlib import Path
+
+from tactic.cli.options import (
+    VerbParser,
+    add_checkpoint_options,
+    checkpoint_dir,
+    checkpoint_kwargs,
+    nonnegative_int,
+    positive_int,
+)
 
 log = logging.getLogger(__name__)
 
 
-def main(argv: list[str] | None = None) -> int:
-    from tactic.planners.controller import CONTROLLERS
-
-    p = argparse.ArgumentParser(
-        prog="tactic eval",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--task", default="maze")
+def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
+    p = VerbParser(prog="tactic eval", description=__doc__)
+    p.add_argument("--task", default="maze", help="registered task (default: maze)")
     p.add_argument(
-        "--controller",
-        nargs="+",
-        default=["tactic-k"],
-        help=f"one or more of {sorted(CONTROLLERS)}",
+        "--controller", nargs="+", default=["tactic-k"], help=f"one or more of {controllers}"
     )
     p.add_argument(
         "--suite",
-        choices=sorted(SUITES),
+        choices=suites,
         default=None,
         help="run every variant of a study (overrides --controller) and write report.md "
         "with one table per paper table",
     )
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed..seed+n-1")
-    p.add_argument("--out", default="runs/eval")
-    p.add_argument("--max-steps", type=int, default=None, help="episode length (default: task's)")
+    p.add_argument("--episodes", type=positive_int, default=20)
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="first seed; episodes use seed..seed+n-1"
+    )
+    p.add_argument("--out", default="runs/eval", help="run folder (created; resumable)")
+    p.add_argument(
+        "--max-steps", type=positive_int, default=None, help="episode length (default: task's)"
+    )
     p.add_argument("--video", action="store_true", help="record the first episode as mp4")
-    p.add_argument("--threads", type=int, default=None, help="torch threads (per worker)")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch threads (per worker)")
     p.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         default=1,
         help="episode worker processes (spawned; each with --threads torch threads, default 1)",
     )
-    p.add_argument("--world-model", default=None, help="world-model checkpoint (learned variants)")
-    p.add_argument("--draft", default=None, help="draft-model checkpoint (two-fidelity)")
-    p.add_argument("--value", default=None, help="IQL value checkpoint")
-    args = p.parse_args(argv)
+    p.add_argument(
+        "--overwrite-stale",
+        action="store_true",
+        help="rerun finished episodes whose record was produced with other settings or is "
+        "unreadable (default: refuse, saying what differs)",
+    )
+    add_checkpoint_options(p)
+    return p
 
+
+def main(argv: list[str] | None = None) -> int:
+    from tactic.envs import ENVS
+    from tactic.eval.suites import SUITES, Run, suite_runs
+    from tactic.planners.controller import CONTROLLERS
+
+    p = _parser(sorted(CONTROLLERS), sorted(SUITES))
+    args = p.parse_args(argv)
+    if args.task not in ENVS:
+        p.error(f"unknown task {args.task!r}; known tasks: {sorted(ENVS)}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        p.error(f"--out {out} is a file, not a folder")
+    if args.suite:
+        runs = suite_runs(args.suite, base_task=args.task)
+    else:
+        runs = [Run(n, args.task, n) for n in dict.fromkeys(args.controller)]
+    for r in runs:
+        if r.task not in ENVS:
+            p.error(f"unknown task {r.task!r}; known tasks: {sorted(ENVS)}")
+        if r.controller not in CONTROLLERS:
+            p.error(f"unknown controller {r.controller!r}; known: {sorted(CONTROLLERS)}")
+    try:
+        ckpts = checkpoint_kwargs(args)
+    except (OSError, ValueError) as e:
+        p.error(str(e))
+    _check_used(p, ckpts, [r.controller for r in runs])
+    with checkpoint_dir(args.checkpoints):
+        return _run(p, args, argv, runs, ckpts)
+
+
+def _check_used(p: VerbParser, ckpts: dict, controllers: list[str]) -> None:
+    """A checkpoint option that no selected controller takes is an error (not ignored)."""
+    from tactic.cli.options import CHECKPOINT_OPTIONS
+    from tactic.eval.experiment import unused_checkpoints
+
+    unused = [CHECKPOINT_OPTIONS[k][0] for k in unused_checkpoints(controllers, ckpts)]
+    if unused:
+        names = ", ".join(dict.fromkeys(controllers))
+        p.error(f"{', '.join(unused)} given, but no selected controller ({names}) takes it")
+
+
+def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     import torch
     from rich.progress import Progress
 
-    from tactic.envs import make
-    from tactic.eval.metrics import summarize
-    from tactic.eval.report import markdown_table, write_csv, write_json, write_video
-    from tactic.eval.runner import EpisodeJob, run_episode, run_jobs
-    from tactic.planners.controller import make_controller
+    from tactic.eval.experiment import (
+        StaleResults,
+        finished_rows,
+        pending_jobs,
+        prepare_jobs,
+        write_summary,
+    )
+    from tactic.eval.pool import Interrupted, stop_on_signals
+    from tactic.eval.report import markdown_table
+    from tactic.eval.runner import run_jobs
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    # (label, task, controller): the base task's rows are labelled by the controller name,
-    # other tasks' (a suite's dynamic Maze) by "<controller>@<task>"
-    if args.suite:
-        runs = []
-        for _, task, names in SUITES[args.suite]:
-            task = task or args.task
-            for n in names:
-                label = n if task == args.task else f"{n}@{task}"
-                runs.append((label, task, n))
-        runs = list(dict.fromkeys(runs))
-    else:
-        runs = [(n, args.task, n) for n in dict.fromkeys(args.controller)]
-    for _, _, name in runs:
-        if name not in CONTROLLERS:
-            p.error(f"unknown controller {name!r}; known: {sorted(CONTROLLERS)}")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = (("max_steps", args.max_steps),) if args.max_steps else ()
-    ckpts = tuple(
-        (k, v)
-        for k, v in (
-            ("world_model", args.world_model),
-            ("draft", args.draft),
-            ("value", args.value),
-        )
-        if v is not None
-    )
     seeds = list(range(args.seed, args.seed + args.episodes))
-    missing, jobs, ctrls = {}, [], {}
-    for label, task, name in runs:
-        try:  # fail fast on a missing checkpoint, before any worker starts
-            ctrls[name] = ctrls.get(name) or make_controller(name, **dict(ckpts))
-        except FileNotFoundError as e:
-            if not args.suite:
-                raise
-            log.error("%s skipped: %s", label, e)
-            missing[label] = str(e)
-            continue
-        images = CONTROLLERS[name].uses_images
-        for i, seed in enumerate(seeds):
-            jobs.append(
-                EpisodeJob(
-                    task,
-                    name,
-                    seed,
-                    str(out),
-                    label,
-                    env_kwargs,
-                    ckpts,
-                    plot=i == 0,
-                    video=args.video and i == 0 and images,
-                )
-            )
-    todo = [j for j in jobs if j.done() is None]
-    log.info(
-        "%d episodes, %d already done, %d workers", len(jobs), len(jobs) - len(todo), args.workers
-    )
-    with Progress() as progress:
-        bars = {}
-        for label, _, _ in runs:
-            if label in missing:
-                continue
-            n_done = sum(1 for j in jobs if j.label == label) - sum(
-                1 for j in todo if j.label == label
-            )
-            bars[label] = progress.add_task(label, total=len(seeds), completed=n_done)
-        run_jobs(
-            todo,
-            workers=args.workers,
-            threads=args.threads or 1,
-            on_done=lambda job, row: progress.advance(bars[job.label]),
+    command = "tactic eval " + " ".join(argv if argv is not None else [])
+    interrupted = None
+    with stop_on_signals():
+        try:
+            prepared = prepare_jobs(runs, out, seeds, args.max_steps, ckpts, args.video,
+                                    skip_missing=bool(args.suite))  # fmt: skip
+            jobs, missing = prepared.jobs, prepared.missing
+            todo = pending_jobs(jobs, args.overwrite_stale)
+        except (FileNotFoundError, StaleResults) as e:
+            p.error(str(e))
+        except Interrupted as e:  # before any episode ran: nothing to summarise
+            log.warning("%s while preparing the run; nothing was run", e)
+            return e.exit_code
+        out.mkdir(parents=True, exist_ok=True)
+        log.info(
+            "%d episodes, %d already done, %d workers",
+            len(jobs),
+            len(jobs) - len(todo),
+            args.workers,
         )
-    summary, all_rows = {}, []
-    for label, task, name in runs:
-        if label in missing:
-            continue
-        rows = [j.done() for j in jobs if j.label == label]
-        summary[label] = summarize(rows)
-        all_rows += rows
-        if args.video and not CONTROLLERS[name].uses_images:
-            # controllers without images run blind; their video is one extra rendered episode
-            venv = make(task, seed=seeds[0], images=True, image_size=128, **dict(env_kwargs))
-            tr = run_episode(venv, ctrls[name], seeds[0], record_frames=True)
-            write_video(
-                tr.frames,
-                tr.arrays()["forces"],
-                venv.cfg.f_safe,
-                out / f"{label}_seed{seeds[0]}.mp4",
-            )
-            venv.close()
-    write_csv(out / "episodes.csv", all_rows)
-    write_json(
-        out / "results.json",
-        {
-            "task": args.task,
-            "seeds": seeds,
-            "controllers": summary,
-            "command": "tactic eval " + " ".join(argv if argv is not None else []),
-        },
-    )
+        try:
+            with Progress() as progress:
+                bars = {}
+                for r in runs:
+                    if r.label in missing:
+                        continue
+                    n_todo = sum(1 for j in todo if j.label == r.label)
+                    bars[r.label] = progress.add_task(
+                        r.label, total=len(seeds), completed=len(seeds) - n_todo
+                    )
+                run_jobs(
+                    todo,
+                    workers=args.workers,
+                    threads=args.threads or 1,
+                    on_done=lambda job, row: progress.advance(bars[job.label]),
+                )
+        except Interrupted as e:
+            interrupted = e
+            log.warning("%s: queued episodes cancelled; summarising the finished ones", e)
+    rows = finished_rows(runs, jobs, missing)
+    name = None if interrupted is None else signal.Signals(interrupted.signum).name
+    summary = write_summary(out, rows, args.task, seeds, command, interrupted=name)
+    if interrupted is None and args.video:
+        _blind_videos(runs, missing, seeds, out, args.max_steps, ckpts)
     print(markdown_table(summary))
     if args.suite:
+        from tactic.eval.files import write_text_atomic
+        from tactic.eval.suites import suite_report
+
         report = suite_report(args.suite, summary, missing, argv, base_task=args.task)
-        (out / "report.md").write_text(report)
+        write_text_atomic(out / "report.md", report)
         print(f"\nsuite report: {out / 'report.md'}")
-    return 0
+    return 0 if interrupted is None else interrupted.exit_code
 
 
-# paper tables of the simulation study -> the controllers compared in each
-# (title, task or None for --task, controllers)
-SUITES = {
-    "maze-ablations": [
-        (
-            "Contact-centric representation (paper: NoTacNoMask / NoTac / TACTIC)",
-            None,
-            ["tactic-notacnomask", "tactic-notac", "tactic"],
-        ),
-        ("Contact-aware sampling (paper: NoCaSa / TACTIC)", None, ["tactic-nocasa", "tactic"]),
-        (
-            "Latent / kinematic / hybrid rollouts (paper: TACTIC-L / TACTIC-K / TACTIC)",
-            None,
-            ["tactic-l", "tactic-k", "tactic"],
-        ),
-        (
-            "Safety QP (paper: contact-aware vs contact-aware + QP)",
-            None,
-            ["tactic-noqp", "tactic"],
-        ),
-        (
-            "Terminal value (paper: without / with the value function)",
-            None,
-            ["tactic-novalue", "tactic"],
-        ),
-        ("Dynamic Maze (moving poles): TACTIC-K / TACTIC", "maze-dynamic", ["tactic-k", "tactic"]),
-    ],
-}
+def _blind_videos(runs, missing, seeds, out: Path, max_steps, ckpts) -> None:
+    """Controllers without images run blind; their video is one extra rendered episode."""
+    from tactic.envs import make
+    from tactic.eval.experiment import controller_checkpoints
+    from tactic.eval.report import write_video
+    from tactic.eval.runner import run_episode
+    from tactic.planners.controller import CONTROLLERS, make_controller
 
-
-def suite_report(suite: str, summary: dict, missing: dict, argv, base_task: str = "maze") -> str:
-    from tactic.eval.report import markdown_table
-
-    lines = [f"# {suite}", "", "Command: `tactic eval " + " ".join(argv or []) + "`", ""]
-    for title, task, names in SUITES[suite]:
-        lines += [f"## {title}", ""]
-        labels = [n if (task or base_task) == base_task else f"{n}@{task}" for n in names]
-        have = {n: summary[n] for n in labels if n in summary}
-        if have:
-            lines += [markdown_table(have), ""]
-        for n in labels:
-            if n in missing:
-                lines += [f"- **{n} not run**: {missing[n]}"]
-        lines.append("")
-    lines += [
-        "## Cost of the run",
-        "",
-        "Control steps per wall-clock second of one worker (planning, simulation and, for "
-        "image-based variants, rendering), and the summed episode time.",
-        "",
-        "| controller | steps/s | episode time (min) |",
-        "|---|---|---|",
-    ]
-    for n, s in summary.items():
-        if "steps_per_s" in s:
-            lines.append(f"| {n} | {s['steps_per_s']:.1f} | {s['wall_s'] / 60:.1f} |")
-    return "\n".join(lines) + "\n"
+    env_kwargs = {"max_steps": max_steps} if max_steps else {}
+    for r in runs:
+        if r.label in missing or CONTROLLERS[r.controller].uses_images:
+            continue
+        venv = make(r.task, seed=seeds[0], images=True, image_size=128, **env_kwargs)
+        task = venv.task
+        ctrl = make_controller(
+            r.controller, task=task, **controller_checkpoints(r.controller, ckpts)
+        )
+        tr = run_episode(venv, ctrl, seeds[0], record_frames=True)
+        write_video(
+            tr.frames, tr.arrays()["forces"], task.f_safe, out / f"{r.label}_seed{seeds[0]}.mp4"
+        )
+        venv.close()

@@ -68,7 +68,31 @@ def _cli_class():
     return TacticCLI
 
 
+def user_error(exc: BaseException) -> BaseException | None:
+    """The dataset error behind ``exc``, if any: jsonargparse wraps the DataModule's own
+    error in a "does not validate against any of the Union subtypes" report of many lines,
+    chained (``__cause__`` / ``__context__``) to the original."""
+    from tactic.data.storage import DatasetError
+
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, DatasetError):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
 def main(argv: list[str] | None = None, run: bool = True):
+    """Run LightningCLI on ``argv`` (``fit`` unless another subcommand is named).
+
+    Returns 0 (or, with ``run=False``, the parsed and instantiated CLI). A dataset that
+    cannot be used (missing, incomplete, corrupt) is reported in one line on stderr, with
+    exit status 2 (``SystemExit``), instead of jsonargparse's nested traceback.
+    """
+    import sys
+
     from lightning.pytorch import LightningDataModule, LightningModule
 
     argv = list(argv or [])
@@ -76,14 +100,21 @@ def main(argv: list[str] | None = None, run: bool = True):
     # with run=False LightningCLI only parses and instantiates (no subcommand)
     if run and (not argv or argv[0] not in ("fit", "validate", "test", "predict")):
         argv = ["fit", *argv]
-    cli = _cli_class()(
-        LightningModule,
-        LightningDataModule,
-        subclass_mode_model=True,
-        subclass_mode_data=True,
-        args=argv,
-        run=run,
-        save_config_kwargs={"overwrite": True},
-        auto_configure_optimizers=False,
-    )
+    try:
+        cli = _cli_class()(
+            LightningModule,
+            LightningDataModule,
+            subclass_mode_model=True,
+            subclass_mode_data=True,
+            args=argv,
+            run=run,
+            save_config_kwargs={"overwrite": True},
+            auto_configure_optimizers=False,
+        )
+    except Exception as e:
+        cause = user_error(e)
+        if cause is None:
+            raise
+        print(f"tactic fit: error: {cause}", file=sys.stderr)
+        raise SystemExit(2) from None
     return 0 if run else cli

@@ -9,36 +9,33 @@ plain joint-space P law), so the panel shows contact with the poles.
 
 from __future__ import annotations
 
-import argparse
 import logging
+
+from tactic.cli.options import VerbParser, nonnegative_int, positive_int
 
 log = logging.getLogger(__name__)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="tactic render",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = VerbParser(prog="tactic render", description=__doc__)
     p.add_argument("--task", default="maze", help="registered task name (default: maze)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--out", default="maze.png", help="output image path")
-    p.add_argument("--size", type=int, default=128, help="image side in px (default 128)")
+    p.add_argument("--size", type=positive_int, default=128, help="image side in px (default 128)")
     p.add_argument(
         "--steps",
-        type=int,
+        type=nonnegative_int,
         default=40,
         help="control steps toward the goal before the snapshot (default 40)",
     )
     args = p.parse_args(argv)
 
-    import torch
-
     from tactic import keys
-    from tactic.envs import make
+    from tactic.envs import ENVS, make
     from tactic.viz import observation_panel
 
+    if args.task not in ENVS:
+        p.error(f"unknown task {args.task!r}; known tasks: {sorted(ENVS)}")
     env = make(args.task, seed=args.seed, image_size=args.size)
     td = env.reset()
     goal = td.get(keys.GOAL_Q)
@@ -52,9 +49,8 @@ def main(argv: list[str] | None = None) -> int:
         f"unsensed {td.get(keys.UNSENSED_FORCE).item():.1f} N"
     )
     out = observation_panel(
-        td, args.out, f_safe=env.cfg.f_safe, title=title, groups=env.robot.layout.groups
+        td, args.out, f_safe=env.task.f_safe, title=title, groups=env.robot.layout.groups
     )
     env.close()
-    del torch
     print(out)
     return 0

@@ -4,11 +4,12 @@ For every episode slot (``expert_00000`` ... / ``random_00000`` ...) a sequence 
 tried, each with its own layout seed (:func:`episode_seed`):
 
 1. reset the task with the attempt's seed; plan a contact-permitting joint-space path from
-   the start to the goal with RRT-Connect (:mod:`tactic.data.planner`); no path within the
+   the start to the goal with RRT-Connect (:mod:`tactic.data.rrt`); no path within the
    budget: next attempt (the start/goal pair is not known to be feasible);
 2. drive the arm in closed loop on an image-free copy of the environment: the expert driver
-   (default ``track``: the path tracked by a joint-velocity P-controller; or ``tactic-k``) or
-   random play (:mod:`tactic.data.drivers`); an expert attempt that does not reach the goal
+   (default ``track``: the path tracked by a joint-velocity P-controller; or ``tactic-k``, a
+   controller passed in by the caller) or random play (drivers are looked up in
+   :data:`tactic.data.drivers.DRIVERS`); an expert attempt that does not reach the goal
    is rejected (only successful expert episodes are kept);
 3. replay the executed commands on the rendering environment, recording every observation
    (RGB-D, segmentation, proximity mask, taxel forces, proprioception), the goal, the flags
@@ -18,129 +19,70 @@ tried, each with its own layout seed (:func:`episode_seed`):
 4. write the episode atomically (:mod:`tactic.data.storage`).
 
 Collection is resumable (complete episodes on disk are skipped, a crash's temporary
-directory is removed and that episode redone) and runs in parallel worker processes
-(multiprocessing, spawn). At the end the normalisation statistics, the ``k_spr`` fit and a
-summary are written to ``stats.json``.
+directory is removed and that episode redone, a broken episode is moved to ``quarantine/``
+and redone, anything else under ``episodes/`` is left alone) and runs in parallel worker
+processes (:mod:`tactic.data.workers`). One collection writes a dataset at a time
+(:class:`~tactic.data.storage.DatasetLock`). At the end the normalisation statistics, the
+``k_spr`` fit and a summary are written to ``stats.json``.
+
+The configuration and its presets live in :mod:`tactic.data.presets`.
 
 Examples:
-    >>> from tactic.data.collect import collect, preset
+    >>> from tactic.data.collect import collect
+    >>> from tactic.data.presets import preset
     >>> report = collect("data/maze_ci", preset("ci"), workers=1)  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import logging
 import os
-import platform
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from tactic.data.drivers import RandomPlayConfig, TrackConfig
-from tactic.data.planner import RRTConfig
+from tactic.data.drivers import DRIVERS
+from tactic.data.metadata import dataset_metadata
+from tactic.data.presets import PRESETS, CollectConfig, config_from_dict, episode_seed, preset
 from tactic.data.schema import IMAGE_KEYS, KINDS, PROGRESS, ROW_KEYS
+from tactic.data.stats import write_stats
 from tactic.data.storage import (
     META_FILE,
     STATS_FILE,
     DatasetError,
-    EpisodeStore,
+    DatasetLock,
     episode_name,
+    jsonable,
+    quarantine,
     read_json,
-    remove_incomplete,
-    row_spec,
-    scan_episodes,
+    remove_temporary,
+    scan_dataset,
     write_episode,
     write_index,
     write_json_atomic,
 )
+from tactic.data.workers import Interrupted, run_pool, stop_on_signals
+
+# re-exported: callers of the collection find its configuration here too
+__all__ = [
+    "PRESETS",
+    "CollectConfig",
+    "Collector",
+    "collect",
+    "config_from_dict",
+    "dataset_metadata",
+    "episode_seed",
+    "preset",
+    "progress_variables",
+    "rows_to_episode",
+    "write_stats",
+]
 
 log = logging.getLogger(__name__)
-
-TAXEL_LAYOUT_FILE = "tactic/robots/data/kinova3_taxels.json"  # relative to the repository
-
-
-@dataclass
-class CollectConfig:
-    """What to collect. The defaults are the paper's Maze dataset (App. "Offline dataset")."""
-
-    task: str = "maze"
-    n_expert: int = 125  # expert episodes (successful only)
-    n_random: int = 125  # random-play episodes
-    expert_seconds: float = 30.0  # s, time limit of an expert episode (ends at success)
-    random_seconds: float = 30.0  # s, length of a random-play episode (ends early at success)
-    image_size: int = 64  # px, square RGB-D / segmentation / proximity images
-    images: bool = True  # record the image modalities
-    expert: str = "track"  # expert driver: "track" (planner path) or "tactic-k"
-    seed: int = 0  # base seed of every episode's layout and driver streams
-    max_attempts: int = 20  # attempts per episode slot before giving up on it
-    replay_tol: float = 1e-6  # rad, largest joint difference tolerated between sim and replay
-    planner: RRTConfig = field(default_factory=RRTConfig)
-    track: TrackConfig = field(default_factory=TrackConfig)
-    random_play: RandomPlayConfig = field(default_factory=RandomPlayConfig)
-
-    def count(self, kind: str) -> int:
-        return {"expert": self.n_expert, "random": self.n_random}[kind]
-
-    def seconds(self, kind: str) -> float:
-        return {"expert": self.expert_seconds, "random": self.random_seconds}[kind]
-
-    def fingerprint(self) -> dict:
-        """Everything that must not change when a dataset is extended or resumed."""
-        d = asdict(self)
-        for k in ("n_expert", "n_random"):
-            d.pop(k)
-        return d
-
-
-PRESETS: dict[str, dict] = {
-    # a few short episodes, for tests and CI (about a minute on one core)
-    "ci": dict(n_expert=2, n_random=2, expert_seconds=10.0, random_seconds=2.0, image_size=32),
-    # collectable on a laptop CPU in well under an hour (about 15k frames at 64 x 64)
-    "small": dict(n_expert=20, n_random=20, expert_seconds=15.0, random_seconds=15.0),
-    # the paper's volume: 125 + 125 episodes of about 30 s
-    "paper": dict(n_expert=125, n_random=125, expert_seconds=30.0, random_seconds=30.0),
-}
-
-
-def preset(name: str, **overrides) -> CollectConfig:
-    """A :class:`CollectConfig` preset (``ci``, ``small``, ``paper``) with field overrides.
-
-    Raises:
-        KeyError: for an unknown preset name, listing the known ones.
-    """
-    if name not in PRESETS:
-        raise KeyError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}")
-    cfg = CollectConfig(**PRESETS[name])
-    for k, v in overrides.items():
-        if not hasattr(cfg, k):
-            raise TypeError(f"unknown collection option {k!r}")
-        setattr(cfg, k, v)
-    return cfg
-
-
-def config_from_dict(d: dict) -> CollectConfig:
-    """Inverse of ``dataclasses.asdict`` for :class:`CollectConfig` (e.g. from metadata)."""
-    d = dict(d)
-    sub = {"planner": RRTConfig, "track": TrackConfig, "random_play": RandomPlayConfig}
-    for k, cls in sub.items():
-        if k in d:
-            vals = {f.name: d[k][f.name] for f in dataclasses.fields(cls) if f.name in d[k]}
-            vals = {n: tuple(v) if isinstance(v, list) else v for n, v in vals.items()}
-            d[k] = cls(**vals)
-    return CollectConfig(**d)
-
-
-def episode_seed(seed: int, kind: str, index: int, attempt: int) -> int:
-    """The layout seed (uint32) of one attempt of one episode slot.
-
-    Derived by hashing, so datasets never reuse the small consecutive seeds of
-    ``tactic eval`` (0, 1, 2, ...) and slots stay independent of the collection order.
-    """
-    ss = np.random.SeedSequence([seed, KINDS.index(kind), index, attempt])
-    return int(ss.generate_state(1)[0])
 
 
 # --------------------------------------------------------------------------- episodes
@@ -163,7 +105,7 @@ def rows_to_episode(rows: list, actions: list, images: bool):
 
     Args:
         rows: T + 1 observation TensorDicts (from ``reset`` and ``step(...)["next"]``).
-        actions: T executed commands (7,) rad/s.
+        actions: T executed commands (n_dof,) rad/s.
         images: keep the image modalities.
     """
     import torch
@@ -177,7 +119,8 @@ def rows_to_episode(rows: list, actions: list, images: bool):
     select += list(IMAGE_KEYS) if images else []
     td = torch.stack([r.select(*select) for r in rows])
     n = td.batch_size[0]
-    act = torch.zeros(n, 7, dtype=torch.float32)
+    n_dof = td.get(keys.Q).shape[-1]
+    act = torch.zeros(n, n_dof, dtype=torch.float32)
     if actions:
         act[:-1] = torch.stack([torch.as_tensor(a, dtype=torch.float32) for a in actions])
     td.set(keys.ACTION, act)
@@ -188,13 +131,51 @@ def rows_to_episode(rows: list, actions: list, images: bool):
     return td
 
 
-class Collector:
-    """Per-process collection state: an image-free simulation env, a rendering env, drivers."""
+def build_driver(name: str, cfg: CollectConfig, env, controller: Callable | None = None):
+    """Build registered driver ``name`` for ``env`` with what its builder takes.
 
-    def __init__(self, cfg: CollectConfig) -> None:
-        from tactic.data.drivers import PathTracker, RandomPlay, TacticKExpert
+    ``cfg`` is the :class:`CollectConfig` field named by the entry's ``config`` metadata,
+    ``dt`` the env's control period (s), and ``controller`` is built by the factory
+    ``controller(env)`` (for drivers whose entry names a ``controller``).
+
+    Raises:
+        KeyError: unknown driver name (listing the known ones).
+        ValueError: a driver that needs a controller, without a factory.
+    """
+    entry = DRIVERS.entry(name)
+    accepted = entry.accepted() or []
+    kw = {}
+    if "cfg" in accepted and "config" in entry.meta:
+        kw["cfg"] = getattr(cfg, entry.meta["config"])
+    if "dt" in accepted:
+        kw["dt"] = env.cfg.control_dt
+    if "controller" in accepted:
+        if controller is None:
+            raise ValueError(
+                f"driver {name!r} drives with the controller {entry.meta.get('controller')!r}, "
+                "which the caller passes in: collect(..., controller=factory) with "
+                "factory(env) -> controller (tactic collect builds it with "
+                "tactic.planners.controller.make_controller)"
+            )
+        kw["controller"] = controller(env)
+    return DRIVERS.make(name, **kw)
+
+
+class Collector:
+    """Per-process collection state: an image-free simulation env, a rendering env, drivers.
+
+    Args:
+        cfg: what to collect.
+        controller: factory ``controller(env) -> Controller`` for an expert driver that
+            drives with a controller (``cfg.expert == "tactic-k"``); unused otherwise.
+    """
+
+    def __init__(self, cfg: CollectConfig, controller: Callable | None = None) -> None:
         from tactic.envs import make
 
+        if DRIVERS.entry(cfg.expert).meta.get("kind") != "expert":
+            experts = [n for n, e in DRIVERS.items() if e.meta.get("kind") == "expert"]
+            raise KeyError(f"unknown expert driver {cfg.expert!r}; known: {sorted(experts)}")
         self.cfg = cfg
         self.sim = make(cfg.task, seed=cfg.seed, images=False)
         self.rec = (
@@ -202,14 +183,10 @@ class Collector:
             if cfg.images
             else None
         )
-        dt = self.sim.cfg.control_dt
-        if cfg.expert == "track":
-            expert = PathTracker(cfg.track, dt=dt)
-        elif cfg.expert == "tactic-k":
-            expert = TacticKExpert("tactic-k")
-        else:
-            raise KeyError(f"unknown expert driver {cfg.expert!r}; known: ['tactic-k', 'track']")
-        self.drivers = {"expert": expert, "random": RandomPlay(cfg.random_play, dt=dt)}
+        self.drivers = {
+            "expert": build_driver(cfg.expert, cfg, self.sim, controller),
+            "random": build_driver("random", cfg, self.sim),
+        }
 
     def close(self) -> None:
         self.sim.close()
@@ -251,7 +228,7 @@ class Collector:
         import torch
 
         from tactic import keys
-        from tactic.data.planner import plan
+        from tactic.data.rrt import plan
 
         cfg, env = self.cfg, self.sim
         name = episode_name(kind, index)
@@ -330,7 +307,7 @@ class Collector:
                 "path": res.path,
             },
             "layout": {k: v for k, v in env.layout.items()},
-            "driver_params": _driver_params(driver),
+            "driver_params": driver_params(driver),
         }
         t0 = time.perf_counter()
         write_episode(root, name, td, info)
@@ -345,7 +322,8 @@ class Collector:
         return info
 
 
-def _driver_params(driver) -> dict:
+def driver_params(driver) -> dict:
+    """The per-episode random parameters of a driver (drift, sigma, speed) for episode.json."""
     return {
         k: float(v)
         for k, v in vars(driver).items()
@@ -353,122 +331,38 @@ def _driver_params(driver) -> dict:
     }
 
 
-# --------------------------------------------------------------------------- metadata
-def _versions() -> dict:
-    import importlib.metadata as md
-
-    out = {"python": platform.python_version()}
-    for pkg in ("tactic", "torch", "torchrl", "tensordict", "mujoco", "numpy", "lightning"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            out[pkg] = None
-    return out
-
-
-def dataset_metadata(cfg: CollectConfig) -> dict:
-    """The ``metadata.json`` of a dataset collected with ``cfg`` (builds one env to read it)."""
-    import hashlib
-    import json
-
-    from tactic.envs import make
-    from tactic.robots.assets import DATA_DIR
-
-    env = make(cfg.task, seed=cfg.seed, images=cfg.images, image_size=cfg.image_size)
-    td = env.reset()
-    episode = rows_to_episode([td], [], cfg.images)
-    layout_path = DATA_DIR / "kinova3_taxels.json"
-    layout_bytes = layout_path.read_bytes()
-    camera = None
-    if env.camera is not None:
-        camera = {
-            "K": env.camera.K,
-            "T_base_cam": env.camera.extrinsic(env.data),
-            "height": env.camera.height,
-            "width": env.camera.width,
-            "fovy_deg": float(env.model.cam_fovy[env.ix.camera]),
-            "depth": "metres along the optical axis, 0 where nothing was hit",
-        }
-    meta = {
-        "format_version": 1,
-        "task": cfg.task,
-        "robot": {
-            "name": env.robot.name,
-            "n_dof": env.robot.n_dof,
-            "n_taxels": env.robot.n_taxels,
-            "joint_names": list(env.robot.joint_names),
-            "q_min": env.robot.q_min,
-            "q_max": env.robot.q_max,
-            "qd_max": env.robot.qd_max,
-        },
-        "taxel_layout": {
-            "file": TAXEL_LAYOUT_FILE,
-            "sha256": hashlib.sha256(layout_bytes).hexdigest(),
-            "content": json.loads(layout_bytes),
-        },
-        "camera": camera,
-        "control": {
-            "dt_s": env.cfg.control_dt,
-            "rate_hz": 1.0 / env.cfg.control_dt,
-            "physics_dt_s": float(env.model.opt.timestep),
-            "f_safe_N": env.cfg.f_safe,
-            "action": "commanded joint velocity, rad/s, applied after the row's observation",
-        },
-        "image_size": [cfg.image_size, cfg.image_size] if cfg.images else None,
-        "images": cfg.images,
-        "row_keys": row_spec(episode),
-        "env_config": asdict(env.cfg),
-        "collection": asdict(cfg),
-        "fingerprint": cfg.fingerprint(),
-        "seed": cfg.seed,
-        "versions": _versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    env.close()
-    return meta
-
-
 # --------------------------------------------------------------------------- orchestration
-_WORKER: Collector | None = None
+def _tidy(root: Path, cfg: CollectConfig) -> tuple[dict[str, dict], list[str], list[str]]:
+    """Under the lock: drop temporaries, quarantine broken episodes, return the complete ones.
 
-
-def _init_worker(cfg: CollectConfig) -> None:
-    global _WORKER
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import torch
-
-    torch.set_num_threads(1)
-    _WORKER = Collector(cfg)
-
-
-def _run_job(job: tuple[str, str, int]) -> dict:
-    root, kind, index = job
-    return _WORKER.run(Path(root), kind, index)
-
-
-class _Lock:
-    """One collection per dataset directory at a time (a pid file; stale ones are taken)."""
-
-    def __init__(self, root: Path) -> None:
-        self.path = root / ".collect.lock"
-
-    def __enter__(self):
-        if self.path.exists():
-            try:
-                pid = int(self.path.read_text().strip() or 0)
-                os.kill(pid, 0)
-                alive = pid != os.getpid()
-            except (ValueError, ProcessLookupError):
-                alive = False
-            except PermissionError:
-                alive = True
-            if alive:
-                raise DatasetError(f"{self.path.parent} is being collected by process {pid}")
-        self.path.write_text(str(os.getpid()))
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.path.unlink(missing_ok=True)
+    Returns:
+        (name -> episode.json of the dataset's episodes, removed temporaries, quarantined).
+    """
+    removed = remove_temporary(root)
+    if removed:
+        log.warning("removed incomplete episodes left by an interrupted run: %s", removed)
+    scan = scan_dataset(root)
+    broken = dict(scan.broken)
+    for name, info in scan.episodes.items():
+        # an episode of another dataset (same slot name) is not this slot's episode
+        want = episode_seed(cfg.seed, info["kind"], info["index"], info.get("attempt", -1))
+        if info.get("seed") != want:
+            broken[name] = (
+                f"episode {name}: seed {info.get('seed')} is not this dataset's seed for "
+                f"attempt {info.get('attempt')} ({want})"
+            )
+    for name, reason in broken.items():
+        quarantine(root, name, reason)
+        scan.episodes.pop(name, None)
+    if broken and (root / STATS_FILE).exists():
+        # it counted the quarantined episodes; rewritten when this collection ends
+        (root / STATS_FILE).unlink()
+    if scan.foreign:
+        log.warning(
+            "%s holds entries that are not episodes of this dataset; they are left alone "
+            "and not used: %s", root / "episodes", scan.foreign
+        )  # fmt: skip
+    return scan.episodes, removed, sorted(broken)
 
 
 def collect(
@@ -477,6 +371,7 @@ def collect(
     workers: int = 1,
     progress: bool = True,
     kinds: tuple[str, ...] = KINDS,
+    controller: Callable | None = None,
 ) -> dict:
     """Collect (or resume) a dataset into ``out``; returns a report.
 
@@ -487,12 +382,20 @@ def collect(
         workers: processes (1 = in this process).
         progress: show a progress bar.
         kinds: the kinds to collect now (both by default).
+        controller: factory ``controller(env) -> Controller`` for an expert driver that
+            drives with a controller (``tactic-k``); picklable when ``workers > 1`` (e.g. a
+            ``functools.partial`` of a module-level function).
 
     Returns:
         ``collected`` (new episodes), ``skipped`` (already on disk), ``failed`` (slots without
-        an accepted attempt), ``removed`` (incomplete episodes deleted), ``seconds``,
+        an accepted attempt), ``removed`` (temporary directories deleted), ``quarantined``
+        (broken episodes moved to ``quarantine/`` and collected again), ``seconds``,
         ``frames`` (new rows), ``acceptance`` per kind (accepted / attempts with a plan) and
         ``plan_rate`` (attempts with a plan / attempts), and ``stats`` (``stats.json``).
+
+    Raises:
+        DatasetError: another collection holds the dataset, or its configuration differs.
+        Interrupted: SIGINT or SIGTERM; the workers are stopped and what finished is kept.
     """
     from tqdm import tqdm
 
@@ -500,7 +403,7 @@ def collect(
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    with _Lock(root):
+    with DatasetLock(root), stop_on_signals():
         meta_path = root / META_FILE
         if meta_path.exists():
             meta = read_json(meta_path, f"dataset {root}")
@@ -513,10 +416,7 @@ def collect(
             write_json_atomic(meta_path, meta)
         else:
             write_json_atomic(meta_path, dataset_metadata(cfg))
-        removed = remove_incomplete(root)
-        if removed:
-            log.warning("removed incomplete episodes left by an interrupted run: %s", removed)
-        done = scan_episodes(root)
+        done, removed, quarantined = _tidy(root, cfg)
         write_index(root, done)
         jobs = [
             (str(root), kind, i)
@@ -545,24 +445,32 @@ def collect(
             bar.update(1)
             bar.set_postfix(frames=frames, failed=len(failed))
 
-        if workers <= 1 and jobs:
-            import torch
+        try:
+            if workers <= 1 and jobs:
+                import torch
 
-            threads = torch.get_num_threads()
-            _init_worker(cfg)
-            try:
-                for job in jobs:
-                    handle(_run_job(job))
-            finally:
-                _WORKER.close()
-                torch.set_num_threads(threads)
-        elif jobs:
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(cfg,)) as p:
-                for info in p.imap_unordered(_run_job, jobs):
-                    handle(info)
+                threads = torch.get_num_threads()
+                torch.set_num_threads(1)
+                worker = Collector(cfg, controller=controller)
+                try:
+                    for _, kind, i in jobs:
+                        handle(worker.run(root, kind, i))
+                finally:
+                    worker.close()
+                    torch.set_num_threads(threads)
+            elif jobs:
+                with contextlib.closing(run_pool(cfg, jobs, workers, controller, root)) as res:
+                    for info in res:
+                        handle(info)
+        except Interrupted as e:
+            bar.close()
+            log.warning(
+                "collection of %s interrupted by %s: %d episodes collected in this run, %d "
+                "of %d slots left (queued ones cancelled); the index holds every finished "
+                "episode, rerun the same command to resume",
+                root, e, len(new), len(jobs) - len(new) - len(failed), len(jobs),
+            )  # fmt: skip
+            raise
         bar.close()
         stats = write_stats(root)
     report = {
@@ -570,6 +478,7 @@ def collect(
         "skipped": skipped,
         "failed": [f["name"] for f in failed],
         "removed": removed,
+        "quarantined": quarantined,
         "seconds": time.perf_counter() - t_start,
         "frames": frames,
         "acceptance": {},
@@ -588,28 +497,4 @@ def collect(
 def _roundtrip(x):
     import json
 
-    from tactic.data.storage import _jsonable
-
-    return json.loads(json.dumps(_jsonable(x)))
-
-
-def write_stats(root: str | Path) -> dict:
-    """Compute and store ``stats.json`` of the dataset at ``root`` (all indexed episodes)."""
-    from tactic.data.stats import fit_k_spr, normalization_stats, summary
-
-    root = Path(root)
-    store = EpisodeStore(root)
-    if not len(store):
-        return {}
-    meta = store.meta
-    stats = {
-        "normalization": normalization_stats(store._tds),
-        "k_spr": fit_k_spr(store._tds),
-        "summary": summary(
-            store._tds, store.entries, meta["control"]["dt_s"], meta["control"]["f_safe_N"]
-        ),
-        "episodes": len(store),
-        "rows": int(store.rows.sum()),
-    }
-    write_json_atomic(root / STATS_FILE, stats)
-    return stats
+    return json.loads(json.dumps(jsonable(x)))

@@ -50,7 +50,16 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from tactic import keys
 from tactic.data.schema import EPISODE, IMAGE_KEYS, KINDS, PROGRESS_DIM, STEP
-from tactic.data.storage import EPISODES_DIR, TD_DIR, DatasetError, EpisodeStore
+from tactic.data.storage import (
+    EPISODES_DIR,
+    INDEX_FILE,
+    TD_DIR,
+    DatasetError,
+    EpisodeStore,
+    check_values,
+    load_episode_td,
+    read_json,
+)
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +95,9 @@ class WindowDataset(Dataset):
 
     ``dataset[i]`` indexes the stride-1 windows; ``dataset.__getitems__(list)`` returns the
     collated (B, T) TensorDict (the DataLoader uses it with an identity ``collate_fn``).
+    Every window served is checked for NaN, inf and ``|x| > 1e6`` in its floating-point
+    fields (:func:`~tactic.data.storage.check_values`, on the rows loaded only): a corrupt
+    episode raises :class:`DatasetError` naming it and the field instead of training on it.
     """
 
     def __init__(
@@ -114,7 +126,8 @@ class WindowDataset(Dataset):
         if self._tds is None:
             tds = []
             for n in self.names:
-                td = TensorDict.load_memmap(self.root / EPISODES_DIR / n / TD_DIR)
+                # checked for non-tensor (pickled) fields first, loaded without unpickling
+                td = load_episode_td(self.root / EPISODES_DIR / n / TD_DIR, n)
                 if not self.images:
                     td = td.exclude(*IMAGE_KEYS)
                 tds.append(td)
@@ -126,8 +139,9 @@ class WindowDataset(Dataset):
 
     def window_at(self, episode: int, start: int) -> TensorDict:
         """The (T,) window of local episode ``episode`` starting at row ``start`` (a copy)."""
-        return self._finish(self._episodes()[episode][start : start + self.window].clone(),
-                            [episode], [start])  # fmt: skip
+        td = self._episodes()[episode][start : start + self.window].clone()
+        check_values(td, self.names[episode], first_row=start)
+        return self._finish(td, [episode], [start])
 
     def _finish(self, td: TensorDict, episodes, starts) -> TensorDict:
         """Cast the segmentation and add the episode / step ids to a (..., T) TensorDict."""
@@ -149,7 +163,14 @@ class WindowDataset(Dataset):
         ep, st = self.index[np.asarray(idx, dtype=np.int64)].T
         tds = self._episodes()
         views = [tds[e][s : s + self.window] for e, s in zip(ep.tolist(), st.tolist(), strict=True)]
-        return self._finish(torch.stack(views), ep.tolist(), st.tolist())
+        batch = torch.stack(views)  # (B, T)
+        try:
+            check_values(batch, "?")
+        except DatasetError:  # name the episode: re-check the windows one by one
+            for e, s, v in zip(ep.tolist(), st.tolist(), views, strict=True):
+                check_values(v, self.names[e], first_row=s)
+            raise
+        return self._finish(batch, ep.tolist(), st.tolist())
 
 
 class WindowSampler(Sampler[int]):
@@ -358,7 +379,9 @@ class EpisodeDataModule(pl.LightningDataModule):
                 self.root,
                 self.root,
             )
-            raw = normalization_stats(self.store._tds)
+            for name, td in zip(self.store.names, self.store.episodes, strict=True):
+                check_values(td, name)
+            raw = normalization_stats(self.store.episodes)
         return {
             name: {
                 f: torch.tensor(v[f], dtype=torch.float32) for f in ("mean", "std", "min", "max")
@@ -415,6 +438,4 @@ class EpisodeDataModule(pl.LightningDataModule):
 
 
 def _index(root: Path) -> list[dict]:
-    from tactic.data.storage import INDEX_FILE, read_json
-
     return read_json(root / INDEX_FILE, f"dataset {root}")["episodes"]

@@ -1,22 +1,30 @@
 """Who moves the arm during data collection: expert drivers and random play.
 
 Every driver gets, at the start of an episode, the environment and a contact-permitting
-joint-space path from :mod:`tactic.data.planner` (start to goal), then maps each
-observation TensorDict to a joint-velocity command (7,) rad/s.
+joint-space path from :mod:`tactic.data.rrt` (start to goal), then maps each observation
+TensorDict to a joint-velocity command (n_dof,) rad/s.
 
-Registered drivers (``make_driver(name, ...)``):
+Registered drivers (:data:`DRIVERS`, ``make_driver(name, ...)``):
 
 ==============  ==========================================================================
-tactic-k        privileged expert: the TACTIC-K controller (full state: q, forces, goal)
+tactic-k        privileged expert: a controller passed in (the collector's caller builds the
+                TACTIC-K controller; full state: q, forces, goal)
 track           expert: the planner's path tracked by a joint-velocity P-controller
 random          random play: smoothed (Ornstein-Uhlenbeck) noise around a slow drift along
                 the planner's path, i.e. exploratory motion that still progresses to the goal
 ==============  ==========================================================================
+
+A new driver is a class with ``reset(env, path, rng)`` and ``__call__(td) -> command`` plus
+one registration. Entry metadata tells the collector what to pass: ``kind`` (``"expert"`` or
+``"random"``: which episodes it may drive), ``config`` (the :class:`CollectConfig
+<tactic.data.presets.CollectConfig>` field given as ``cfg``) and ``controller`` (the name
+of the registered controller that the caller of the collection builds and passes in as
+``controller``; this module never imports the planners). Builders take any of ``cfg``,
+``dt`` (s, control period) and ``controller``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +32,10 @@ import torch
 from tensordict import TensorDictBase
 
 from tactic import keys
-from tactic.data.planner import densify
+from tactic.data.rrt import densify
+from tactic.registry import Registry
+
+DRIVERS: Registry = Registry("driver")
 
 
 @dataclass
@@ -51,13 +62,14 @@ class RandomPlayConfig:
     pause_seconds: float = 1.5  # s, length of that stretch
 
 
+@DRIVERS.register("track", kind="expert", config="track")
 class PathTracker:
     """Track a joint-space path (K, n_dof) with a P-controller on a moving waypoint."""
 
     def __init__(self, cfg: TrackConfig | None = None, dt: float = 0.025) -> None:
         self.cfg = cfg or TrackConfig()
         self.dt = dt
-        self.wp = np.zeros((1, 7))
+        self.wp = np.zeros((0, 0))  # (K', n_dof) rad, set by reset
         self.i = 0
 
     def reset(self, env, path: np.ndarray, rng: np.random.Generator) -> None:
@@ -88,13 +100,22 @@ class PathTracker:
         return torch.as_tensor(self.velocity(q), dtype=torch.float32)
 
 
-class TacticKExpert:
-    """The TACTIC-K controller as a privileged expert (ignores the path)."""
+@DRIVERS.register(
+    "tactic-k",
+    description="privileged expert: the TACTIC-K controller, passed in (ignores the path)",
+    kind="expert",
+    controller="tactic-k",
+)
+class ControllerExpert:
+    """A controller as a privileged expert (ignores the path).
 
-    def __init__(self, name: str = "tactic-k") -> None:
-        from tactic.planners.controller import make_controller
+    Args:
+        controller: a ``Controller`` (``reset()``, ``__call__(td)`` writing ``keys.ACTION``),
+            e.g. ``tactic.planners.controller.make_controller("tactic-k")``.
+    """
 
-        self.ctrl = make_controller(name)
+    def __init__(self, controller) -> None:
+        self.ctrl = controller
 
     def reset(self, env, path: np.ndarray, rng: np.random.Generator) -> None:
         self.ctrl.reset()
@@ -128,6 +149,7 @@ class PathReference:
         return self.q[i] + w * d, d / h if h > 0 else np.zeros_like(d)
 
 
+@DRIVERS.register("random", kind="random", config="random_play")
 class RandomPlay:
     """Noisy joint-velocity commands that still progress along the path toward the goal.
 
@@ -180,19 +202,11 @@ class RandomPlay:
         return torch.as_tensor(u, dtype=torch.float32)
 
 
-DRIVERS: dict[str, Callable[..., object]] = {
-    "tactic-k": lambda dt=0.025: TacticKExpert("tactic-k"),
-    "track": lambda dt=0.025: PathTracker(dt=dt),
-    "random": lambda dt=0.025: RandomPlay(dt=dt),
-}
-
-
-def make_driver(name: str, dt: float = 0.025):
-    """Build a registered driver by name.
+def make_driver(name: str, **kwargs):
+    """Build a registered driver by name (strict: unknown names and options are errors).
 
     Raises:
         KeyError: for an unknown name, listing the registered ones.
+        TypeError: for an option the driver does not take.
     """
-    if name not in DRIVERS:
-        raise KeyError(f"unknown driver {name!r}; known drivers: {sorted(DRIVERS)}")
-    return DRIVERS[name](dt=dt)
+    return DRIVERS.make(name, **kwargs)

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from tensordict import TensorDict
 
 from tactic import keys
 from tactic.data.schema import STAT_KEYS
+from tactic.data.storage import STATS_FILE, EpisodeStore, check_values, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -223,3 +225,37 @@ def summary(
         "of": "max taxel force per row",
     }
     return out
+
+
+def write_stats(root: str | Path) -> dict:
+    """Compute and store ``stats.json`` of the dataset at ``root`` (all indexed episodes).
+
+    Every floating-point value of every episode is checked first (:func:`check_values
+    <tactic.data.storage.check_values>`): statistics are never computed from NaN, inf or
+    overwritten (``|x| > 1e6``) data.
+
+    Raises:
+        DatasetError: naming the episode and field of a non-finite value (nothing written).
+    """
+    from tactic.robots import load_robot
+
+    root = Path(root)
+    store = EpisodeStore(root)
+    if not len(store):
+        return {}
+    for name, td in zip(store.names, store.episodes, strict=True):
+        check_values(td, name)
+    meta = store.meta
+    stats = {
+        "normalization": normalization_stats(store.episodes),
+        "k_spr": fit_k_spr(
+            store.episodes, robot=load_robot(meta["robot"]["name"], skin=meta["robot"].get("skin"))
+        ),
+        "summary": summary(
+            store.episodes, store.entries, meta["control"]["dt_s"], meta["control"]["f_safe_N"]
+        ),
+        "episodes": len(store),
+        "rows": int(store.rows.sum()),
+    }
+    write_json_atomic(root / STATS_FILE, stats)
+    return stats

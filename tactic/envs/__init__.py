@@ -1,26 +1,26 @@
-"""Simulated tasks as torchrl environments, plus the skin, camera and proximity mask."""
+"""Simulated tasks as torchrl environments: an arm with a skin (base) and the tasks on it.
+
+``make(name, **kw)`` builds a registered task (``ENVS``); see :mod:`tactic.envs.arm` for how
+to add one (a new module + one registration).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from torchrl.envs import EnvBase
 
-from tactic.envs.maze import MazeConfig, MazeEnv, make_maze
-
-ENVS: dict[str, Callable] = {
-    "maze": make_maze,
-    "maze-dynamic": lambda **kw: make_maze(dynamic=True, **kw),
-}
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.maze import MazeConfig, MazeEnv, make_maze  # registers "maze", "maze-dynamic"
+from tactic.envs.task import TaskSpec
 
 
-def make(name: str, **kwargs):
+def make(name: str, /, **kwargs) -> EnvBase:
     """Create a registered environment by name, e.g. ``make("maze", seed=0)``.
 
     Raises:
         KeyError: for an unknown name, listing the registered ones.
+        TypeError: for a keyword the task does not accept.
     """
-    if name not in ENVS:
-        raise KeyError(f"unknown task {name!r}; known tasks: {sorted(ENVS)}")
-    return ENVS[name](**kwargs)
+    return ENVS.make(name, **kwargs)
 
 
-__all__ = ["ENVS", "MazeConfig", "MazeEnv", "make", "make_maze"]
+__all__ = ["ENVS", "ArmConfig", "ArmEnv", "MazeConfig", "MazeEnv", "TaskSpec", "make", "make_maze"]

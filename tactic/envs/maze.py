@@ -20,53 +20,63 @@ Layout distribution (per seed, all in the robot base frame, metres / radians):
 Episode end: success when the end-effector is within ``success_pos`` metres and
 ``success_rot`` radians (geodesic angle) of the target, or truncation after
 ``max_steps``. ``force_violation`` flags steps where any taxel reads more than ``f_safe``.
+
+Scene props (attached to the arm's scene, :mod:`tactic.envs.scene`): ``n_poles`` vertical
+cylinders, each on a mocap base with two spring-loaded hinges (x and y) at the floor, so
+pushing a pole tilts it against a torsional spring (bounded, physically sensible contact
+forces instead of an immovable wall); poles touch the arm but neither each other nor the
+floor (their bases are anchored), which keeps the contact list short; a new layout only
+moves the mocap bases. A goal marker site (group 4: hidden from the observation camera).
+
+The task is :class:`MazeEnv`, the hooks of :class:`~tactic.envs.arm.ArmEnv`; the arm, skin,
+camera, mask, specs and stepping are the base's. Registered as ``"maze"`` and
+``"maze-dynamic"``.
 """
 
 from __future__ import annotations
 
-import copy
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import mujoco
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.data import Unbounded
 
 from tactic import keys
-from tactic.envs.camera import Camera
-from tactic.envs.control import ImpedanceConfig, JointImpedance
-from tactic.envs.proximity import ProximityConfig, proximity_mask, radius_for_resolution
-from tactic.envs.scene import (
-    POLE_PREFIX,
-    TAXEL_PREFIX,
-    CameraConfig,
-    SceneConfig,
-    build_spec,
-    index_scene,
-)
-from tactic.envs.skin import Skin, SkinConfig
-from tactic.robots import Robot, load_robot
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
+from tactic.geometry import mat_to_quat, rotation_angle
+from tactic.robots import Robot
 
 _D = math.pi / 180
+_SOFT_RGBA = (0.85, 0.2, 0.2, 1.0)  # compliant poles: red (every v0 pole)
+_RIGID_RGBA = (0.15, 0.15, 0.18, 1.0)  # rigid poles: near black; stiff ones in between
+POLE_PREFIX = "pole"
+GOAL_SITE = "goal_marker"
 
 
 @dataclass
-class MazeConfig:
+class MazeSceneConfig(SceneConfig):
+    """The arm's scene plus the physical constants of the poles (layout: ``MazeConfig``)."""
+
+    n_poles: int = 14  # poles in the scene (a layout may park unused ones out of reach)
+    pole_radius: float = 0.02  # m
+    pole_height: float = 0.75  # m, taller than the arm can pass over toward the goal
+    pole_stiffness: float = 60.0  # N m / rad, per base hinge
+    pole_damping: float = 1.5  # N m s / rad
+    pole_mass: float = 0.3  # kg
+    pole_friction: float = 0.3  # sliding friction with the arm
+
+
+@dataclass
+class MazeConfig(ArmConfig):
     """Everything that defines a Maze environment; the defaults are the benchmark task."""
 
-    scene: SceneConfig = field(default_factory=SceneConfig)
-    skin: SkinConfig = field(default_factory=SkinConfig)
-    control: ImpedanceConfig = field(default_factory=ImpedanceConfig)
-    proximity: ProximityConfig = field(default_factory=ProximityConfig)
+    scene: MazeSceneConfig = field(default_factory=MazeSceneConfig)
+    skin_layout: str | None = "sim"  # the simulated skin over every link (docs/tasks.md)
+    max_steps: int = 2400  # 60 s episodes
     dynamic: bool = False  # move the four central poles
-    images: bool = True  # render RGB-D, segmentation and the proximity mask each step
-    control_dt: float = 0.025  # s, dt: 40 Hz commands
-    max_steps: int = 1200  # 30 s episodes
-    f_safe: float = 15.0  # N, F_safe: per-taxel safe force
     success_pos: float = 0.04  # m
     success_rot: float = 0.35  # rad (20 deg)
     pole_rows: tuple[float, ...] = (0.30, 0.40, 0.50)
@@ -86,37 +96,92 @@ class MazeConfig:
     q_goal_nominal: tuple[float, ...] = (0.0, 60 * _D, 180 * _D, -60 * _D, 0.0, -60 * _D, 90 * _D)
     goal_spread: float = 12 * _D
     goal_clearance: float = 0.01  # m, largest arm-pole penetration tolerated at q_goal
-    dyn_amplitude: float = 0.03  # m
-    dyn_speed: float = 0.01  # m/s
+    dyn_amplitude: float = 0.05  # m, triangle-wave amplitude of the moving poles
+    dyn_speed: float = 0.02  # m/s
+    # ---- the layout generator; "v0" is the original grid (kept as the task "maze-v0"),
+    # "v1" adds blockers on the start-goal path and poles of three stiffnesses (docs/tasks.md)
+    layout: str = "v1"
+    n_blockers: int = 1  # v1: poles placed on the straight joint-space start-goal path
+    blocker_s: tuple[float, float] = (0.3, 0.8)  # v1: path fraction where blockers sit
+    p_rigid: float = 0.7  # v1: probability that a blocker is rigid (else stiff)
+    p_stiff: float = 0.2  # v1: probability that a grid pole is stiff (else compliant)
+    k_rigid: float = 5000.0  # N m / rad, v1: a rigid pole tilts 1.2 mrad under 15 N at 0.4 m
+    k_stiff: float = 400.0  # N m / rad, v1: 15 N at 0.4 m tilts it 6 mm
+    k_soft: float = 40.0  # N m / rad, v1: 15 N at 0.4 m tilts it 6 cm
+    goal_yaw: tuple[float, float] = (25 * _D, 45 * _D)  # rad, v1: |q_goal[0]|, random sign
 
 
-def _rot_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    c = (np.trace(Ra.T @ Rb) - 1) / 2
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+def add_poles(spec: mujoco.MjSpec, cfg: MazeSceneConfig) -> None:
+    """The ``n_poles`` spring-hinged poles on mocap bases (parked until a layout places them)."""
+    world = spec.worldbody
+    for i in range(cfg.n_poles):
+        base = world.add_body(name=f"{POLE_PREFIX}{i}_base", mocap=True, pos=[2.0 + i, 2.0, 0])
+        pole = base.add_body(name=f"{POLE_PREFIX}{i}")
+        for axis, tag in (([1, 0, 0], "x"), ([0, 1, 0], "y")):
+            pole.add_joint(
+                name=f"{POLE_PREFIX}{i}_hinge_{tag}",
+                type=mujoco.mjtJoint.mjJNT_HINGE,
+                axis=axis,
+                stiffness=cfg.pole_stiffness,
+                damping=cfg.pole_damping,
+                range=[-0.5, 0.5],
+                limited=True,
+            )
+        pole.add_geom(
+            name=f"{POLE_PREFIX}{i}_geom",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[cfg.pole_radius, cfg.pole_height / 2, 0],
+            pos=[0, 0, cfg.pole_height / 2],
+            mass=cfg.pole_mass,
+            rgba=list(_SOFT_RGBA),
+            contype=2,
+            conaffinity=1,
+            friction=[cfg.pole_friction, 0.005, 0.0001],
+        )
 
 
-def _mat_to_quat(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(-1))
-    return q
+@dataclass
+class MazeIndex(ArmIndex):
+    """The arm's ids plus the poles' and the goal marker's."""
+
+    pole_mocap: np.ndarray  # (n_poles,) mocap ids of the pole bases
+    pole_dof: np.ndarray  # (n_poles, 2) dof addresses of the pole hinges
+    pole_qpos: np.ndarray  # (n_poles, 2) qpos addresses of the pole hinges
+    pole_geoms: np.ndarray  # (n_poles,) geom ids of the poles
+    pole_joints: np.ndarray  # (n_poles, 2) joint ids of the pole hinges
+    goal_site: int
 
 
-class MazeEnv(EnvBase):
+def pole_geoms(model: mujoco.MjModel, n_poles: int) -> np.ndarray:
+    """Geom ids (n_poles,) of the poles."""
+    return np.array([model.geom(f"{POLE_PREFIX}{i}_geom").id for i in range(n_poles)])
+
+
+class MazeEnv(ArmEnv):
     """3D Maze as a torchrl environment producing the keys of :mod:`tactic.keys`.
 
     Args:
         cfg: task configuration.
         seed: seed of the layout/start/goal stream (``set_seed`` re-seeds it).
-        robot: a loaded robot (``load_robot("kinova3")`` when None).
+        robot: a loaded robot (``load_robot(cfg.robot)`` when None).
         device: torch device of the produced tensors.
+
+    Attributes (besides :class:`~tactic.envs.arm.ArmEnv`'s): ``goal_q`` (n,), ``goal_pos``
+    (3,) and ``goal_rot`` (3, 3) of the target; ``pole_home`` (n_poles, 3) the layout's pole
+    bases; ``dynamic_poles`` indices of the moving poles.
 
     Examples:
         >>> from tactic.envs import make
         >>> env = make("maze", seed=0, images=False)
         >>> td = env.rollout(3)
-        >>> td["next", "observation", "tactile"].shape
-        torch.Size([3, 22])
+        >>> td["next", "observation", "tactile"].shape  # the simulated skin: 168 pads
+        torch.Size([3, 168])
+        >>> env.task.f_safe, env.task.n_dof, env.task.max_steps
+        (15.0, 7, 2400)
     """
+
+    cfg: MazeConfig
+    ix: MazeIndex
 
     def __init__(
         self,
@@ -125,93 +190,55 @@ class MazeEnv(EnvBase):
         robot: Robot | None = None,
         device: str | torch.device = "cpu",
     ) -> None:
-        super().__init__(device=device, batch_size=torch.Size([]))
-        self.cfg = cfg = cfg or MazeConfig()
-        self.robot = robot or load_robot("kinova3")
-        self.model = build_spec(self.robot, cfg.scene).compile()
-        self.data = mujoco.MjData(self.model)
-        self.ix = index_scene(self.model, self.robot, cfg.scene.n_poles)
-        self.n_sub = round(cfg.control_dt / self.model.opt.timestep)
-        if abs(self.n_sub * self.model.opt.timestep - cfg.control_dt) > 1e-9:
-            raise ValueError("control_dt must be a multiple of the physics timestep")
-        act = self.model.actuator_trnid[:, 0]
-        order = [
-            int(np.flatnonzero(act == self.model.joint(j).id)[0]) for j in self.robot.joint_names
-        ]
-        self._act = np.array(order)
-        self.controller = JointImpedance(cfg.control, self.model.actuator_ctrlrange[order, 1])
-        self.skin = Skin(self.model, self.robot, self.ix.robot_bodies, cfg.skin)
-        self._taxel_sites = np.array(
-            [self.model.site(f"{TAXEL_PREFIX}{k}").id for k in range(self.robot.n_taxels)]
-        )
-        self._ee_body = self.model.body(self.robot.ee_link).id
-        self.qd_max = self.robot.qd_max.numpy().copy()
-        self.camera = None
-        if cfg.images:
-            c = cfg.scene.camera
-            self.camera = Camera(self.model, self.ix.camera, c.height, c.width, self.ix.geom_class)
-        self._radius = cfg.proximity.radius_px or radius_for_resolution(cfg.scene.camera.height)
-        self._rng = np.random.default_rng(seed)
-        self._steps = 0
-        self.timings: dict[str, float] = {}  # ms of the last observation's render and mask
-        self.goal_q = np.zeros(7)
+        super().__init__(cfg or MazeConfig(), seed=seed, robot=robot, device=device)
+        n = self.robot.n_dof
+        self.goal_q = np.zeros(n)
         self.goal_pos = np.zeros(3)
         self.goal_rot = np.eye(3)
-        self._dyn = np.zeros((0,), dtype=int)
-        self._make_specs()
+        self.pole_home = np.zeros((self.cfg.scene.n_poles, 3))
+        self.dynamic_poles = np.zeros((0,), dtype=int)
+        # the four distal link frames (forearm to bracelet on the Gen3): v1 blockers sit at
+        # the middles of the three segments between them, i.e. on the forearm and wrists
+        self._skin_bodies = [self.model.body(b).id for b in self.robot.link_names[-4:]]
+        self._dyn_phase = np.zeros(0)
 
-    # ------------------------------------------------------------------ specs
-    def _make_specs(self) -> None:
-        f32 = torch.float32
-        n, ns = self.robot.n_dof, self.robot.n_taxels
-        obs = {
-            keys.TACTILE[1]: Unbounded(shape=(ns,), dtype=f32),
-            keys.Q[1]: Unbounded(shape=(n,), dtype=f32),
-            keys.QD[1]: Unbounded(shape=(n,), dtype=f32),
-            keys.EE_POS[1]: Unbounded(shape=(3,), dtype=f32),
-            keys.EE_QUAT[1]: Unbounded(shape=(4,), dtype=f32),
-        }
-        if self.camera is not None:
-            h, w = self.camera.height, self.camera.width
-            obs[keys.RGB[1]] = Bounded(0, 255, shape=(h, w, 3), dtype=torch.uint8)
-            obs[keys.DEPTH[1]] = Unbounded(shape=(h, w), dtype=f32)
-            obs[keys.SEGMENTATION[1]] = Bounded(0, 2, shape=(h, w), dtype=torch.int64)
-            obs[keys.PROXIMITY[1]] = Bounded(0.0, 1.0, shape=(h, w), dtype=f32)
-        flag = Categorical(2, shape=(1,), dtype=torch.bool)
-        self.observation_spec = Composite(
-            {
-                keys.OBS: Composite(obs),
-                keys.GOAL: Composite(
-                    {
-                        keys.GOAL_POS[1]: Unbounded(shape=(3,), dtype=f32),
-                        keys.GOAL_QUAT[1]: Unbounded(shape=(4,), dtype=f32),
-                        keys.GOAL_Q[1]: Unbounded(shape=(n,), dtype=f32),
-                    }
-                ),
-                keys.INFO: Composite(
-                    {
-                        keys.SUCCESS[1]: flag.clone(),
-                        keys.FORCE_VIOLATION[1]: flag.clone(),
-                        keys.ACTION_CLIPPED[1]: flag.clone(),
-                        keys.GOAL_DIST[1]: Unbounded(shape=(1,), dtype=f32),
-                        keys.UNSENSED_FORCE[1]: Unbounded(shape=(1,), dtype=f32),
-                    }
-                ),
-            }
-        )
-        qd = torch.as_tensor(self.qd_max, dtype=f32)
-        self.action_spec = Bounded(-qd, qd, shape=(n,), dtype=f32)
-        self.reward_spec = Unbounded(shape=(1,), dtype=f32)
-        self.done_spec = Composite(
-            {k: flag.clone() for k in (keys.DONE, keys.TERMINATED, keys.TRUNCATED)}
+    @property
+    def task_name(self) -> str:
+        base = "maze-v0" if self.cfg.layout == "v0" else "maze"
+        return f"{base}-dynamic" if self.cfg.dynamic else base
+
+    # ------------------------------------------------------------------ scene hooks
+    def add_props(self, spec: mujoco.MjSpec) -> None:
+        spec.modelname = "tactic_maze"
+        add_poles(spec, self.cfg.scene)
+        spec.worldbody.add_site(
+            name=GOAL_SITE,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.02, 0, 0],
+            rgba=[0.1, 0.9, 0.2, 0.6],
+            group=4,
         )
 
-    # ------------------------------------------------------------------ seeding
-    def _set_seed(self, seed: int | None) -> None:
-        self._rng = np.random.default_rng(seed)
+    def object_geoms(self, model: mujoco.MjModel) -> np.ndarray:
+        return pole_geoms(model, self.cfg.scene.n_poles)
+
+    def index_scene(self, model: mujoco.MjModel) -> MazeIndex:
+        arm = super().index_scene(model)
+        n = self.cfg.scene.n_poles
+        hinges = [[model.joint(f"{POLE_PREFIX}{i}_hinge_{t}").id for t in "xy"] for i in range(n)]
+        bases = [model.body(f"{POLE_PREFIX}{i}_base").id for i in range(n)]
+        return MazeIndex(
+            **vars(arm),
+            pole_mocap=model.body_mocapid[np.array(bases, dtype=int)].copy(),
+            pole_dof=model.jnt_dofadr[np.array(hinges)].copy(),
+            pole_qpos=model.jnt_qposadr[np.array(hinges)].copy(),
+            pole_geoms=pole_geoms(model, n),
+            pole_joints=np.array(hinges, dtype=int),
+            goal_site=model.site(GOAL_SITE).id,
+        )
 
     # ------------------------------------------------------------------ layout
-    def _robot_pole_penetrations(self) -> list[tuple[int, float, np.ndarray]]:
+    def robot_pole_penetrations(self) -> list[tuple[int, float, np.ndarray]]:
         """(pole index, penetration m, normal pointing from arm to pole) per contact."""
         out = []
         pole_of_geom = {int(g): i for i, g in enumerate(self.ix.pole_geoms)}
@@ -225,37 +252,55 @@ class MazeEnv(EnvBase):
                 out.append((pole_of_geom[g1], -float(c.dist), -np.array(c.frame[:3])))
         return out
 
-    def _set_arm(self, q: np.ndarray) -> None:
-        self.data.qpos[self.ix.robot_qpos] = q
-        self.data.qvel[:] = 0
-        mujoco.mj_forward(self.model, self.data)
-
     def sample_layout(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """Draw pole bases (n_poles, 3), ``q_start`` (7,) and ``q_goal`` (7,)."""
-        cfg = self.cfg
+        """Draw pole bases (n_poles, 3), their stiffness (n_poles,), ``q_start`` and ``q_goal``."""
+        if self.cfg.layout == "v0":
+            return self.sample_layout_v0(rng)
+        if self.cfg.layout == "v1":
+            return self.sample_layout_v1(rng)
+        raise ValueError(f"unknown Maze layout {self.cfg.layout!r}; known: 'v0', 'v1'")
+
+    def sample_layout_v0(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """The original grid: jittered 3 x 4 poles of one stiffness, some dropped."""
+        cfg, n_dof = self.cfg, self.robot.n_dof
         grid = np.array([(x, y) for x in cfg.pole_rows for y in cfg.pole_cols])
         n = cfg.scene.n_poles
         if len(grid) != n:
             raise ValueError(f"pole grid has {len(grid)} cells but the scene has {n} poles")
         xy = grid + rng.uniform(-cfg.jitter, cfg.jitter, grid.shape)
         dropped = rng.uniform(size=n) < cfg.p_drop
-        q_start = np.asarray(cfg.q_start_nominal) + rng.uniform(-1, 1, 7) * cfg.start_spread
-        q_goal = np.asarray(cfg.q_goal_nominal) + rng.uniform(-1, 1, 7) * cfg.goal_spread
+        q_start = np.asarray(cfg.q_start_nominal) + rng.uniform(-1, 1, n_dof) * cfg.start_spread
+        q_goal = np.asarray(cfg.q_goal_nominal) + rng.uniform(-1, 1, n_dof) * cfg.goal_spread
         lo, hi = self.robot.q_min.numpy(), self.robot.q_max.numpy()
         q_start, q_goal = np.clip(q_start, lo, hi), np.clip(q_goal, lo, hi)
         bases = np.column_stack([xy, np.zeros(n)])
-        bases[dropped] = self._parking(np.flatnonzero(dropped))
+        bases[dropped] = self.parking(np.flatnonzero(dropped))
         # clear the start (fully) and the goal (up to goal_clearance) configurations: push
         # poles that cut into the arm sideways, alternating until both hold
-        limits = ((q_start, 0.0), (q_goal, cfg.goal_clearance))
+        self._clear_start_and_goal(bases, q_start, q_goal, fixed=0)
+        stiffness = np.full(n, cfg.scene.pole_stiffness)
+        return {
+            "poles": bases,
+            "q_start": q_start,
+            "q_goal": q_goal,
+            "dropped": dropped,
+            "stiffness": stiffness,
+        }
+
+    def _clear_start_and_goal(
+        self, bases: np.ndarray, q_start: np.ndarray, q_goal: np.ndarray, fixed: int
+    ) -> None:
+        """Push poles ``fixed:`` sideways (in place) until ``q_start`` is free of contact and
+        ``q_goal`` penetrates no pole by more than ``goal_clearance``, alternating."""
+        limits = ((q_start, 0.0), (q_goal, self.cfg.goal_clearance))
         for _ in range(30):
             moved = False
             for q, clearance in limits:
-                self._place_poles(bases)
-                self._set_arm(q)
+                self.place_poles(bases)
+                self.set_arm(q)
                 worst: dict[int, tuple[float, np.ndarray]] = {}
-                for i, pen, normal in self._robot_pole_penetrations():
-                    if pen > clearance and pen > worst.get(i, (0.0, None))[0]:
+                for i, pen, normal in self.robot_pole_penetrations():
+                    if i >= fixed and pen > clearance and pen > worst.get(i, (0.0, None))[0]:
                         worst[i] = (pen, normal)
                 for i, (pen, normal) in worst.items():
                     d = normal[:2] / max(np.linalg.norm(normal[:2]), 1e-9)
@@ -263,185 +308,169 @@ class MazeEnv(EnvBase):
                     moved = True
             if not moved:
                 break
-        return {"poles": bases, "q_start": q_start, "q_goal": q_goal, "dropped": dropped}
 
-    def _parking(self, idx: np.ndarray) -> np.ndarray:
+    def _path_points(self, q: np.ndarray) -> np.ndarray:
+        """Points (3, 3) on the distal links at ``q``: forearm, wrist 1 and wrist 2 middles."""
+        self.set_arm(q)
+        x = self.data.xpos
+        a, b, c, d = (x[i] for i in self._skin_bodies)
+        return np.stack([0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + d)])
+
+    def sample_layout_v1(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """Blockers on the straight start-goal path, then the jittered grid, three stiffnesses.
+
+        1. ``q_start`` and ``q_goal`` as in v0, with the goal's base joint turned by
+           ``U(goal_yaw)`` to a random side, so the straight joint-space path sweeps the
+           forearm and wrists across the field.
+        2. Up to ``n_blockers`` poles are placed where a link middle (forearm, wrist 1,
+           wrist 2) passes at a random path fraction ``s ~ U(blocker_s)``, provided they
+           touch neither the start nor the goal configuration; each is rigid with
+           probability ``p_rigid``, else stiff. Pushing straight through them fails.
+        3. The grid of v0 (jittered, no drops) fills the rest, except cells within 7 cm of a
+           blocker; each grid pole is stiff with probability ``p_stiff``, else compliant.
+           The start and goal are cleared as in v0 (blockers are never moved).
+        """
+        cfg, n_dof, n = self.cfg, self.robot.n_dof, self.cfg.scene.n_poles
+        q_start = np.asarray(cfg.q_start_nominal) + rng.uniform(-1, 1, n_dof) * cfg.start_spread
+        q_goal = np.asarray(cfg.q_goal_nominal) + rng.uniform(-1, 1, n_dof) * cfg.goal_spread
+        q_goal[0] = rng.choice([-1.0, 1.0]) * rng.uniform(*cfg.goal_yaw)
+        lo, hi = self.robot.q_min.numpy(), self.robot.q_max.numpy()
+        q_start, q_goal = np.clip(q_start, lo, hi), np.clip(q_goal, lo, hi)
+        bases = self.parking(np.arange(n))
+        stiffness = np.full(n, cfg.k_soft)
+        nb = 0
+        for _ in range(40 * max(cfg.n_blockers, 1)):
+            if nb >= cfg.n_blockers:
+                break
+            s = rng.uniform(*cfg.blocker_s)
+            pts = self._path_points((1 - s) * q_start + s * q_goal)
+            p = pts[rng.integers(len(pts))]
+            kind = rng.uniform()
+            if p[2] > cfg.scene.pole_height or np.hypot(p[0], p[1]) < 0.2:
+                continue  # above the poles, or so close to the base it would hit the shoulder
+            if nb and np.linalg.norm(bases[:nb, :2] - p[:2], axis=1).min() < 0.06:
+                continue
+            trial = bases.copy()
+            trial[nb] = [p[0], p[1], 0.0]
+            self.place_poles(trial)
+            self.set_arm(q_start)
+            if any(i == nb for i, _, _ in self.robot_pole_penetrations()):
+                continue
+            self.set_arm(q_goal)
+            if any(i == nb for i, _, _ in self.robot_pole_penetrations()):
+                continue
+            bases = trial
+            stiffness[nb] = cfg.k_rigid if kind < cfg.p_rigid else cfg.k_stiff
+            nb += 1
+        grid = np.array([(x, y) for x in cfg.pole_rows for y in cfg.pole_cols])
+        xy = grid + rng.uniform(-cfg.jitter, cfg.jitter, grid.shape)
+        kinds = rng.uniform(size=len(grid))
+        j = nb
+        for g, kind in zip(xy, kinds, strict=True):
+            if j >= n:
+                break
+            if nb and np.linalg.norm(bases[:nb, :2] - g, axis=1).min() <= 0.07:
+                continue
+            bases[j] = [g[0], g[1], 0.0]
+            stiffness[j] = cfg.k_stiff if kind < cfg.p_stiff else cfg.k_soft
+            j += 1
+        dropped = np.arange(n) >= j
+        self._clear_start_and_goal(bases, q_start, q_goal, fixed=nb)
+        return {
+            "poles": bases,
+            "q_start": q_start,
+            "q_goal": q_goal,
+            "dropped": dropped,
+            "stiffness": stiffness,
+            "blockers": np.arange(nb),
+        }
+
+    def parking(self, idx: np.ndarray) -> np.ndarray:
+        """Out-of-reach bases (len(idx), 3) for the poles ``idx`` a layout does not use."""
         return np.column_stack([-1.5 - 0.1 * idx, 1.5 + 0 * idx, 0 * idx]).astype(float)
 
-    def _place_poles(self, bases: np.ndarray) -> None:
+    def place_poles(self, bases: np.ndarray) -> None:
+        """Move the pole bases to ``bases`` (n_poles, 3), poles upright and at rest."""
         self.data.mocap_pos[self.ix.pole_mocap] = bases
         self.data.qpos[self.ix.pole_qpos.reshape(-1)] = 0
         self.data.qvel[self.ix.pole_dof.reshape(-1)] = 0
 
-    # ------------------------------------------------------------------ torchrl
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        layout = self.sample_layout(self._rng)
-        self.layout = layout
-        mujoco.mj_resetData(self.model, self.data)
-        self._place_poles(layout["poles"])
-        self._pole_home = layout["poles"].copy()
-        self.goal_q = layout["q_goal"]
-        q = torch.as_tensor(self.goal_q)
-        p, R = self.robot.ee_pose(q)
+    # ------------------------------------------------------------------ episode hooks
+    def sample_initial_state(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        return self.sample_layout(rng)
+
+    def apply_initial_state(self, state: dict[str, np.ndarray]) -> None:
+        self.place_poles(state["poles"])
+        k = state["stiffness"]
+        self.model.jnt_stiffness[self.ix.pole_joints.reshape(-1)] = np.repeat(k, 2)
+        if self.cfg.layout != "v0":  # the camera sees the kind: darker is stiffer
+            shade = np.clip(np.log10(k / self.cfg.k_soft) / 2.1, 0.0, 1.0)[:, None]
+            rgba = (1 - shade) * np.array(_SOFT_RGBA) + shade * np.array(_RIGID_RGBA)
+            self.model.geom_rgba[self.ix.pole_geoms] = rgba
+        self.pole_home = state["poles"].copy()
+        self.goal_q = state["q_goal"]
+        p, R = self.robot.ee_pose(torch.as_tensor(self.goal_q))
         self.goal_pos, self.goal_rot = p.numpy(), R.numpy()
         self.data.site_xpos[self.ix.goal_site] = self.goal_pos
         self.model.site_pos[self.ix.goal_site] = self.goal_pos
-        self._set_arm(layout["q_start"])
-        self.controller.reset(layout["q_start"])
-        self.skin.reset(self._rng)
-        self._steps = 0
-        self._time = 0.0
-        if self.cfg.dynamic:
-            live = np.flatnonzero(~layout["dropped"])
-            centre = np.array([np.mean(self.cfg.pole_rows), 0.0])
-            dist = np.linalg.norm(layout["poles"][live, :2] - centre, axis=1)
-            self._dyn = live[np.argsort(dist)[:4]]
-            self._dyn_phase = self._rng.uniform(0, 1, len(self._dyn))
-            self._move_dynamic_poles()
-            mujoco.mj_forward(self.model, self.data)
-        td = self._observe(clipped=False)
-        td.update(self._done_flags(False, False))
-        return td
 
-    def _move_dynamic_poles(self) -> None:
-        if not len(self._dyn):
+    def start_episode(self, rng: np.random.Generator) -> None:
+        if not self.cfg.dynamic:
+            return
+        live = np.flatnonzero(~self.layout["dropped"])
+        blockers = self.layout.get("blockers", np.zeros(0, dtype=int))
+        if len(blockers):  # v1: the blockers and the poles nearest the first one move
+            centre = self.layout["poles"][blockers[0], :2]
+        else:  # v0: the four poles nearest the field centre
+            centre = np.array([np.mean(self.cfg.pole_rows), 0.0])
+        dist = np.linalg.norm(self.layout["poles"][live, :2] - centre, axis=1)
+        self.dynamic_poles = live[np.argsort(dist, kind="stable")[:4]]
+        self._dyn_phase = rng.uniform(0, 1, len(self.dynamic_poles))
+        self.update_props(self._time)
+        mujoco.mj_forward(self.model, self.data)
+
+    def update_props(self, t: float) -> None:
+        """Dynamic variant: the moving poles follow a triangle wave in y of the time ``t`` s."""
+        if not len(self.dynamic_poles):
             return
         A, v = self.cfg.dyn_amplitude, self.cfg.dyn_speed
         period = 4 * A / v
-        s = (self._time / period + self._dyn_phase) % 1.0  # triangle wave in [-A, A]
+        s = (t / period + self._dyn_phase) % 1.0  # triangle wave in [-A, A]
         tri = A * (4 * np.abs(s - 0.5) - 1)
-        pos = self._pole_home[self._dyn].copy()
+        pos = self.pole_home[self.dynamic_poles].copy()
         pos[:, 1] += tri
-        self.data.mocap_pos[self.ix.pole_mocap[self._dyn]] = pos
+        self.data.mocap_pos[self.ix.pole_mocap[self.dynamic_poles]] = pos
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        u = tensordict.get(keys.ACTION).detach().cpu().double().numpy().reshape(-1)
-        if u.shape != (self.robot.n_dof,):
-            raise ValueError(f"action must have {self.robot.n_dof} entries, got {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"action contains NaN or inf: {u}; the simulation was not stepped")
-        clipped = bool(np.any(np.abs(u) > self.qd_max))
-        u = np.clip(u, -self.qd_max, self.qd_max)
-        m, d, ix = self.model, self.data, self.ix
-        dt = m.opt.timestep
-        for _ in range(self.n_sub):
-            tau = self.controller.torque(d.qpos[ix.robot_qpos], d.qvel[ix.robot_dof], u, dt)
-            d.ctrl[self._act] = tau
-            self._move_dynamic_poles()
-            mujoco.mj_step(m, d)
-            self._time += dt
-        self._steps += 1
-        td = self._observe(clipped=clipped)
-        success = bool(td.get(keys.SUCCESS).item())
-        truncated = self._steps >= self.cfg.max_steps and not success
-        td.update(self._done_flags(success, truncated))
-        td.set(keys.REWARD, -td.get(keys.GOAL_DIST).clone())
-        return td
-
-    def _done_flags(self, terminated: bool, truncated: bool) -> dict:
-        t = lambda b: torch.tensor([b], dtype=torch.bool, device=self.device)  # noqa: E731
+    # ------------------------------------------------------------------ goal hooks
+    def goal_spec(self) -> dict:
+        f32 = torch.float32
         return {
-            keys.DONE: t(terminated or truncated),
-            keys.TERMINATED: t(terminated),
-            keys.TRUNCATED: t(truncated),
+            keys.GOAL_POS: Unbounded(shape=(3,), dtype=f32),
+            keys.GOAL_QUAT: Unbounded(shape=(4,), dtype=f32),
+            keys.GOAL_Q: Unbounded(shape=(self.robot.n_dof,), dtype=f32),
         }
 
-    # ------------------------------------------------------------------ observation
-    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Current end-effector position (3,) and rotation (3, 3) from the simulator."""
-        b = self._ee_body
-        return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
+    def goal_entries(self) -> dict:
+        return {
+            keys.GOAL_POS: self.goal_pos,
+            keys.GOAL_QUAT: mat_to_quat(self.goal_rot),
+            keys.GOAL_Q: self.goal_q,
+        }
 
     def goal_error(self) -> tuple[float, float]:
         """(position error m, rotation error rad) of the end-effector to the target."""
         p, R = self.ee_pose()
-        return float(np.linalg.norm(p - self.goal_pos)), _rot_angle(R, self.goal_rot)
+        return float(np.linalg.norm(p - self.goal_pos)), rotation_angle(R, self.goal_rot)
 
-    def _observe(self, clipped: bool) -> TensorDictBase:
-        m, d, ix = self.model, self.data, self.ix
-        forces = self.skin.read(m, d, self._rng)
-        p, R = self.ee_pose()
+    def evaluate(self) -> tuple[bool, float]:
         dp, dr = self.goal_error()
-        success = dp <= self.cfg.success_pos and dr <= self.cfg.success_rot
-        f32 = torch.float32
-        t = lambda x, dt=f32: torch.as_tensor(np.asarray(x), dtype=dt, device=self.device)  # noqa: E731
-        obs = {
-            keys.TACTILE[1]: t(forces),
-            keys.Q[1]: t(d.qpos[ix.robot_qpos]),
-            keys.QD[1]: t(d.qvel[ix.robot_dof]),
-            keys.EE_POS[1]: t(p),
-            keys.EE_QUAT[1]: t(_mat_to_quat(R)),
-        }
-        if self.camera is not None:
-            t0 = time.perf_counter()
-            img = self.camera.render(d)
-            t1 = time.perf_counter()
-            T = self.camera.extrinsic(d)
-            taxels_cam = (d.site_xpos[self._taxel_sites] - T[:3, 3]) @ T[:3, :3]
-            prox = proximity_mask(
-                img["depth"],
-                img["segmentation"],
-                self.camera.K,
-                taxels_cam,
-                forces,
-                d_max=self.cfg.proximity.d_max,
-                f_min=self.cfg.proximity.f_min,
-                radius_px=self._radius,
-            )
-            self.timings = {
-                "render_ms": (t1 - t0) * 1e3,
-                "mask_ms": (time.perf_counter() - t1) * 1e3,
-            }
-            obs[keys.RGB[1]] = t(img["rgb"], torch.uint8)
-            obs[keys.DEPTH[1]] = t(img["depth"])
-            obs[keys.SEGMENTATION[1]] = t(img["segmentation"], torch.int64)
-            obs[keys.PROXIMITY[1]] = t(prox)
-        b = lambda x: torch.tensor([bool(x)], device=self.device)  # noqa: E731
-        return TensorDict(
-            {
-                keys.OBS: obs,
-                keys.GOAL: {
-                    keys.GOAL_POS[1]: t(self.goal_pos),
-                    keys.GOAL_QUAT[1]: t(_mat_to_quat(self.goal_rot)),
-                    keys.GOAL_Q[1]: t(self.goal_q),
-                },
-                keys.INFO: {
-                    keys.SUCCESS[1]: b(success),
-                    keys.FORCE_VIOLATION[1]: b(forces.max() > self.cfg.f_safe),
-                    keys.ACTION_CLIPPED[1]: b(clipped),
-                    keys.GOAL_DIST[1]: t([dp]),
-                    keys.UNSENSED_FORCE[1]: t([self.skin.unsensed]),
-                },
-            },
-            batch_size=[],
-            device=self.device,
-        )
+        return dp <= self.cfg.success_pos and dr <= self.cfg.success_rot, dp
 
-    # ------------------------------------------------------------------ helpers
-    def goal_observation(self) -> TensorDictBase:
-        """The observation the robot would have at the goal (for the latent goal cost).
+    def place_at_goal(self) -> None:
+        self.place_poles(self.pole_home)
+        self.set_arm(self.goal_q)
 
-        Returns a TensorDict holding the ``keys.OBS`` entries (same keys as a step's).
-
-        Formed like any observation: the arm is placed at ``q_goal`` in the current layout
-        (poles at rest, joint velocities zero), the scene is rendered and the skin read
-        (resting contacts included), then the simulator state is restored exactly.
-        """
-        m, d = self.model, self.data
-        saved = copy.copy(d)  # MjData supports copy: a full snapshot of the state
-        self._place_poles(self._pole_home)
-        self._set_arm(self.goal_q)
-        filt = self.skin.filter
-        self.skin.filter = type(filt)(filt.n, 1, 1.0)  # one clean reading, no filter state
-        td = self._observe(clipped=False)
-        self.skin.filter = filt
-        d.qpos[:], d.qvel[:], d.act[:] = saved.qpos, saved.qvel, saved.act
-        d.mocap_pos[:], d.mocap_quat[:] = saved.mocap_pos, saved.mocap_quat
-        d.ctrl[:], d.time = saved.ctrl, saved.time
-        d.qacc_warmstart[:] = saved.qacc_warmstart
-        mujoco.mj_forward(m, d)
-        return td.select(keys.OBS)
-
+    # ------------------------------------------------------------------ diagnostics
     def straight_line_collides(self, n_points: int = 60) -> bool:
         """Whether joint-space interpolation from the start to ``q_goal`` hits a pole.
 
@@ -449,22 +478,64 @@ class MazeEnv(EnvBase):
         restores the simulator state afterwards).
         """
         saved = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.mocap_pos.copy())
-        self._place_poles(self._pole_home)
+        self.place_poles(self.pole_home)
         hit = False
         for s in np.linspace(0, 1, n_points):
-            self._set_arm((1 - s) * self.layout["q_start"] + s * self.goal_q)
-            if any(pen > 0 for _, pen, _ in self._robot_pole_penetrations()):
+            self.set_arm((1 - s) * self.layout["q_start"] + s * self.goal_q)
+            if any(pen > 0 for _, pen, _ in self.robot_pole_penetrations()):
                 hit = True
                 break
         self.data.qpos[:], self.data.qvel[:], self.data.mocap_pos[:] = saved
         mujoco.mj_forward(self.model, self.data)
         return hit
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        if self.camera is not None:
-            self.camera.close()
-            self.camera = None
-        super().close(raise_if_closed=raise_if_closed)
+
+_BUILDER_ARGS = {"dynamic", "images", "scene"}  # set by make_maze's own arguments
+
+# the Maze versions as differences from MazeConfig's defaults (docs/tasks.md gives the why)
+VERSIONS: dict[str, dict] = {
+    "v1": {},
+    # the original Maze: the 3 x 4 grid of one stiffness, the 22-pad hardware skin, 30 s
+    # episodes (kept for comparison with earlier results and for the shipped checkpoints)
+    "v0": {
+        "layout": "v0",
+        "n_poles": 12,
+        "skin_layout": "kinova-22",
+        "max_steps": 1200,
+        "goal_yaw": (0.0, 0.0),
+        "dyn_amplitude": 0.03,
+        "dyn_speed": 0.01,
+    },
+}
+
+
+def maze_config(
+    version: str = "v1",
+    dynamic: bool = False,
+    images: bool = True,
+    image_size: int | tuple[int, int] = 64,
+    **overrides,
+) -> MazeConfig:
+    """The :class:`MazeConfig` of a Maze ``version`` with ``overrides`` (field names).
+
+    Raises:
+        KeyError: for an unknown version; TypeError: for an unknown option.
+    """
+    if version not in VERSIONS:
+        raise KeyError(f"unknown Maze version {version!r}; known versions: {sorted(VERSIONS)}")
+    known = sorted({f.name for f in fields(MazeConfig)} - _BUILDER_ARGS)
+    bad = sorted(set(overrides) - set(known) - {"n_poles"})
+    if bad:
+        raise TypeError(f"unknown Maze option(s) {bad}; MazeConfig fields: {known}")
+    values = {**VERSIONS[version], **overrides}
+    h, w = (image_size, image_size) if isinstance(image_size, int) else image_size
+    scene = MazeSceneConfig(camera=CameraConfig(height=h, width=w))
+    if "n_poles" in values:
+        scene.n_poles = values.pop("n_poles")
+    cfg = MazeConfig(scene=scene, dynamic=dynamic, images=images)
+    for name, value in values.items():
+        setattr(cfg, name, value)
+    return cfg
 
 
 def make_maze(
@@ -473,17 +544,46 @@ def make_maze(
     images: bool = True,
     image_size: int | tuple[int, int] = 64,
     device: str | torch.device = "cpu",
+    version: str = "v1",
     **overrides,
 ) -> MazeEnv:
-    """Build a :class:`MazeEnv`; ``overrides`` set :class:`MazeConfig` fields by name."""
-    h, w = (image_size, image_size) if isinstance(image_size, int) else image_size
-    cam = CameraConfig(height=h, width=w)
-    cfg = MazeConfig(scene=SceneConfig(camera=cam), dynamic=dynamic, images=images)
-    for name, value in overrides.items():
-        if not hasattr(cfg, name):
-            raise TypeError(f"unknown Maze option {name!r}")
-        setattr(cfg, name, value)
+    """Build a :class:`MazeEnv` of ``version``; ``overrides`` set :class:`MazeConfig` fields.
+
+    Raises:
+        TypeError: for a keyword that is neither an argument nor a ``MazeConfig`` field.
+    """
+    cfg = maze_config(version, dynamic, images, image_size, **overrides)
     return MazeEnv(cfg, seed=seed, device=device)
 
 
-__all__ = ["MazeConfig", "MazeEnv", "make_maze", "POLE_PREFIX"]
+def _register(name: str, version: str, dynamic: bool, description: str) -> None:
+    def build(
+        seed: int = 0,
+        images: bool = True,
+        image_size: int | tuple[int, int] = 64,
+        device: str | torch.device = "cpu",
+        **overrides,
+    ) -> MazeEnv:
+        return make_maze(seed, dynamic, images, image_size, device, version, **overrides)
+
+    build.__doc__ = f"{description} (:func:`make_maze` with version={version!r})."
+    ENVS.register(name, build, description=description)
+
+
+_register("maze", "v1", False, "3D Maze: a blocked straight path, poles of three stiffnesses")
+_register("maze-dynamic", "v1", True, "3D Maze with four poles moving at 2 cm/s, 5 cm")
+_register("maze-v0", "v0", False, "the original 3D Maze: one pole stiffness, 22-pad skin")
+_register("maze-v0-dynamic", "v0", True, "the original 3D Maze, four poles moving at 1 cm/s")
+
+
+__all__ = [
+    "GOAL_SITE",
+    "POLE_PREFIX",
+    "MazeConfig",
+    "MazeEnv",
+    "MazeIndex",
+    "MazeSceneConfig",
+    "add_poles",
+    "maze_config",
+    "make_maze",
+]

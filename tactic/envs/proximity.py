@@ -58,10 +58,12 @@ RADIUS_REFERENCE_HEIGHT = 224
 
 @dataclass
 class ProximityConfig:
-    """Hyper-parameters of the proximity mask (paper, Appendix B1)."""
+    """Hyper-parameters of the proximity mask (paper, Appendix B1).
+
+    The taxel threshold f_min is the task's (``ArmConfig.f_min``), shared with the planner.
+    """
 
     d_max: float = 0.05  # d_max, metres: distance at which the visual proximity field reaches 0
-    f_min: float = 2.0  # f_min, Newtons: a taxel above this force is drawn as a contact disk
     radius_px: int | None = None  # r, taxel disk radius in px; None: radius_for_resolution(H)
 
 

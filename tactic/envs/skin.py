@@ -73,6 +73,10 @@ class Skin:
         robot_bodies: body ids that belong to the arm (contacts between two arm bodies are
             ignored; contacts with anything else are sensed).
         cfg: attribution tolerances and sensor realism.
+
+    Attributes:
+        is_robot: (nbody,) bool, which bodies of ``model`` belong to the arm.
+        unsensed: N, total normal force of the last reading that hit no pad.
     """
 
     def __init__(
@@ -86,13 +90,15 @@ class Skin:
         self.centre = lay.positions.numpy()  # (N_s, 3), link frame
         self.frame = np.stack([t1.numpy(), t2.numpy(), lay.normals.numpy()], 1)  # (N_s, 3, 3)
         self.half = np.array(lay.pad_size) / 2
-        self._is_robot = np.zeros(model.nbody, bool)
-        self._is_robot[robot_bodies] = True
+        self.is_robot = np.zeros(model.nbody, bool)
+        self.is_robot[robot_bodies] = True
         self._pads_of_body = {int(b): np.flatnonzero(self.body == b) for b in np.unique(self.body)}
         self.filter = ForceFilter(self.n, cfg.median_window, cfg.lowpass_alpha)
         self._offset = np.zeros(self.n)
         self._force6 = np.zeros(6)
         self.unsensed = 0.0  # N, total normal force of the last read outside every pad
+        # (nbody, 2) N, the last read's arm-vs-world normal force per arm body: sensed, unsensed
+        self.body_force = np.zeros((model.nbody, 2))
 
     def reset(self, rng: np.random.Generator) -> None:
         self.filter.reset()
@@ -106,8 +112,9 @@ class Skin:
             return -1
         R, p = data.xmat[body].reshape(3, 3), data.xpos[body]
         local = R.T @ (point_world - p)  # (3,) in the link frame
-        # coordinates of the point in each pad frame: (K, 3) = (t1, t2, n) components
-        rel = np.einsum("kji,kj->ki", self.frame[pads], local[None] - self.centre[pads])
+        # coordinates of the point in each pad frame: (K, 3) = (t1, t2, n) components; the
+        # frame's rows are t1, t2, n, so a component is a row times the offset
+        rel = np.einsum("kij,kj->ki", self.frame[pads], local[None] - self.centre[pads])
         inside = (
             (np.abs(rel[:, 0]) <= self.half[0] + self.cfg.tangent_tol)
             & (np.abs(rel[:, 1]) <= self.half[1] + self.cfg.tangent_tol)
@@ -123,21 +130,24 @@ class Skin:
         """Noise-free normal force per pad, (N_s,) N; sets :attr:`unsensed`."""
         forces = np.zeros(self.n)
         self.unsensed = 0.0
+        self.body_force[:] = 0.0
         for i in range(data.ncon):
             con = data.contact[i]
             if con.exclude != 0 or con.efc_address < 0:
                 continue
             b1, b2 = model.geom_bodyid[con.geom1], model.geom_bodyid[con.geom2]
-            r1, r2 = self._is_robot[b1], self._is_robot[b2]
+            r1, r2 = self.is_robot[b1], self.is_robot[b2]
             if r1 == r2:  # arm-arm or scene-scene
                 continue
             mujoco.mj_contactForce(model, data, i, self._force6)
             fn = abs(self._force6[0])
-            k = self.attribute(b1 if r1 else b2, con.pos, data)
+            body = b1 if r1 else b2
+            k = self.attribute(body, con.pos, data)
             if k >= 0:
                 forces[k] += fn
             else:
                 self.unsensed += fn
+            self.body_force[body, int(k < 0)] += fn
         return forces
 
     def read(
@@ -151,3 +161,39 @@ class Skin:
         f = self.filter(f)
         # a force-sensing resistor cannot read a pull
         return np.clip(f, 0.0, None).astype(np.float32)
+
+
+def contact_force_shares(body_force: np.ndarray, body_names: list[str]) -> dict:
+    """Where the arm's contact force goes: the sensed share and per-link shares.
+
+    Args:
+        body_force: (..., nbody, 2) arm-vs-world normal contact force per body, N, split
+            into (sensed by a pad, unsensed), e.g. :attr:`Skin.body_force` stacked over the
+            steps of one or more episodes (leading dimensions are summed).
+        body_names: name of each body, length nbody.
+
+    Returns:
+        ``total_force`` (N summed over all leading entries), ``sensed_fraction`` (share of
+        it that landed on a pad; NaN without contact), and ``links``: per body that carried
+        force, ``share`` (of the total) and ``sensed_fraction`` (of that body's force).
+
+    Examples:
+        >>> f = np.zeros((3, 2, 2)); f[:, 1] = [2.0, 6.0]
+        >>> s = contact_force_shares(f, ["base", "hand"])
+        >>> s["sensed_fraction"], s["links"]["hand"]["share"]
+        (0.25, 1.0)
+    """
+    per_body = np.asarray(body_force, dtype=np.float64).reshape(-1, len(body_names), 2).sum(0)
+    total = float(per_body.sum())
+    links = {}
+    for name, (sensed, unsensed) in zip(body_names, per_body, strict=True):
+        if sensed + unsensed > 0:
+            links[name] = {
+                "share": float((sensed + unsensed) / total),
+                "sensed_fraction": float(sensed / (sensed + unsensed)),
+            }
+    return {
+        "total_force": total,
+        "sensed_fraction": float(per_body[:, 0].sum() / total) if total > 0 else float("nan"),
+        "links": links,
+    }

@@ -25,6 +25,7 @@ class TaskSpec:
         f_min: N, f_min, active-contact threshold (shaping, spring cost).
         max_steps: episode cap in control steps.
         goal_keys: the goal entries a controller reads (the goal need not be an EE pose).
+        skin: the robot's taxel layout, so a controller loads the same skin as the task.
     """
 
     name: str
@@ -36,6 +37,7 @@ class TaskSpec:
     f_min: float = 2.0  # f_min, N
     max_steps: int = 1200
     goal_keys: tuple = field(default_factory=tuple)
+    skin: str | None = None  # taxel layout name (tactic.robots.SKIN_LAYOUTS); None: default
 
     @property
     def control_hz(self) -> float:

@@ -1,6 +1,8 @@
 """Episode metrics of the paper: success rate, time to completion, force violations, jerk.
 
-All functions take per-step arrays of one episode (numpy, time along axis 0).
+All functions take per-step arrays of one episode (numpy, time along axis 0), except
+:func:`summarize`, which aggregates episode records; a value a record lacks (``None``: the
+time to completion of a failed episode) is left out of its mean.
 """
 
 from __future__ import annotations
@@ -32,8 +34,14 @@ def mean_action_magnitude(actions: np.ndarray) -> float:
     return float(np.linalg.norm(actions, axis=1).mean()) if len(actions) else 0.0
 
 
+def _values(x) -> np.ndarray:
+    """Floats of ``x`` (1-D), without the missing (None) ones."""
+    return np.asarray([v for v in x if v is not None], dtype=float)
+
+
 def mean_std(x) -> tuple[float, float]:
-    x = np.asarray(x, dtype=float)
+    """Mean and sample standard deviation (0 for one value, NaN for none); None is skipped."""
+    x = _values(x)
     if x.size == 0:
         return float("nan"), float("nan")
     return float(x.mean()), float(x.std(ddof=1) if x.size > 1 else 0.0)
@@ -41,7 +49,7 @@ def mean_std(x) -> tuple[float, float]:
 
 def bootstrap_ci(x, stat=np.mean, n_boot: int = 2000, alpha: float = 0.05, seed: int = 0):
     """Percentile bootstrap (1 - alpha) interval of ``stat`` over episodes."""
-    x = np.asarray(x, dtype=float)
+    x = _values(x)
     if x.size == 0:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
@@ -52,6 +60,7 @@ def bootstrap_ci(x, stat=np.mean, n_boot: int = 2000, alpha: float = 0.05, seed:
 def summarize(episodes: list[dict]) -> dict:
     """Aggregate per-episode records into the paper's table entries."""
     succ = [e for e in episodes if e["success"]]
+    plan = _values([e["plan_ms_median"] for e in episodes])
     sr = 100.0 * len(succ) / max(len(episodes), 1)
     ttc = mean_std([e["ttc_s"] for e in succ])
     fv = mean_std([e["fv"] for e in episodes])
@@ -68,9 +77,7 @@ def summarize(episodes: list[dict]) -> dict:
         "jerk_std": mean_std([e["jerk"] for e in episodes])[1],
         "action_mag_mean": mean_std([e["action_mag"] for e in episodes])[0],
         "max_force_mean": mean_std([e["max_force"] for e in episodes])[0],
-        "plan_ms_median": float(np.median([e["plan_ms_median"] for e in episodes]))
-        if episodes
-        else float("nan"),
+        "plan_ms_median": float(np.median(plan)) if plan.size else float("nan"),
     }
     timed = [e for e in episodes if e.get("wall_s")]
     if timed:  # cost of the run: control steps per wall-clock second, env + rendering included

@@ -1,12 +1,16 @@
-"""Reports of evaluation runs: markdown tables, CSV/JSON files, plots and videos."""
+"""Reports of evaluation runs: markdown tables, CSV/JSON files, plots and videos.
+
+Every file is written atomically (:mod:`tactic.eval.files`); JSON holds no NaN tokens.
+"""
 
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
+
+from tactic.eval.files import atomic_path, write_json_atomic
 
 
 def markdown_table(rows: dict[str, dict]) -> str:
@@ -27,17 +31,19 @@ def markdown_table(rows: dict[str, dict]) -> str:
 
 
 def write_csv(path: Path, records: list[dict]) -> None:
+    """One row per record (the union of their keys; missing values and None are empty)."""
     if not records:
         return
     fields = list(dict.fromkeys(k for r in records for k in r))  # rows of older runs lack some
-    with open(path, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, restval="")
         w.writeheader()
         w.writerows(records)
 
 
 def write_json(path: Path, obj) -> None:
-    Path(path).write_text(json.dumps(obj, indent=1, default=float) + "\n")
+    """``obj`` as standard JSON: non-finite floats become null (see ``finite_json``)."""
+    write_json_atomic(path, obj)
 
 
 def plot_episode(arrays: dict, dt: float, f_safe: float, out: Path, title: str = "") -> Path:
@@ -71,6 +77,12 @@ def write_video(
     """mp4 of RGB frames with a taxel-force bar overlay (red above F_safe)."""
     import cv2
 
+    with atomic_path(out, keep_suffix=True) as tmp:  # OpenCV picks the container by suffix
+        _write_video(cv2, tmp, frames, forces, f_safe, fps)
+    return out
+
+
+def _write_video(cv2, out: Path, frames, forces, f_safe: float, fps: int) -> None:
     h, w = frames[0].shape[:2]
     scale = max(1, 320 // h)
     H, W = h * scale, w * scale
@@ -94,4 +106,3 @@ def write_video(
         cv2.line(canvas, (0, ys), (W, ys), (255, 0, 0), 1)
         vw.write(cv2.cvtColor(canvas, cv2.COLOR_RGB2BGR))
     vw.release()
-    return out

@@ -1,4 +1,9 @@
-"""Closed-loop episodes: a named controller against a ``tactic.envs`` task."""
+"""Closed-loop episodes: a named controller against a ``tactic.envs`` task.
+
+Sizes (taxels, joints), the control period and F_safe of the metrics come from the task's
+:class:`~tactic.envs.task.TaskSpec` (``env.task``), and controllers are built for it
+(``make_controller(name, task=env.task, ...)``).
+"""
 
 from __future__ import annotations
 
@@ -20,11 +25,17 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class EpisodeTrace:
-    """Per-step record of one episode (time along axis 0)."""
+    """Per-step record of one episode (time along axis 0).
+
+    ``n_taxels`` and ``n_dof`` (from the task) shape the arrays of an episode that ended
+    before its first step.
+    """
 
     seed: int
-    forces: list = field(default_factory=list)  # (22,) N
-    actions: list = field(default_factory=list)  # (7,) rad/s
+    n_taxels: int
+    n_dof: int
+    forces: list = field(default_factory=list)  # (n_taxels,) N per step
+    actions: list = field(default_factory=list)  # (n_dof,) rad/s per step
     goal_dist: list = field(default_factory=list)  # m
     unsensed: list = field(default_factory=list)  # N
     plan_ms: list = field(default_factory=list)
@@ -33,9 +44,11 @@ class EpisodeTrace:
     steps: int = 0
 
     def arrays(self) -> dict[str, np.ndarray]:
+        """``forces`` (T, n_taxels) N, ``actions`` (T, n_dof) rad/s, ``goal_dist`` (T,) m,
+        ``unsensed`` (T,) N."""
         return {
-            "forces": np.asarray(self.forces, dtype=np.float32).reshape(-1, 22),
-            "actions": np.asarray(self.actions, dtype=np.float32).reshape(-1, 7),
+            "forces": np.asarray(self.forces, dtype=np.float32).reshape(-1, self.n_taxels),
+            "actions": np.asarray(self.actions, dtype=np.float32).reshape(-1, self.n_dof),
             "goal_dist": np.asarray(self.goal_dist, dtype=np.float32),
             "unsensed": np.asarray(self.unsensed, dtype=np.float32),
         }
@@ -43,11 +56,12 @@ class EpisodeTrace:
 
 def run_episode(env, controller, seed: int, record_frames: bool = False) -> EpisodeTrace:
     """Run one seeded episode to success or timeout."""
+    task = env.task
     env.set_seed(seed)
     td = env.reset()
     goal = env.goal_observation() if controller.needs_goal_observation else None
     controller.reset(goal_observation=goal)
-    tr = EpisodeTrace(seed=seed)
+    tr = EpisodeTrace(seed=seed, n_taxels=task.n_taxels, n_dof=task.n_dof)
     while True:
         t = time.perf_counter()
         controller(td)
@@ -67,25 +81,34 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
 
 
 def episode_record(tr: EpisodeTrace, dt: float, f_safe: float) -> dict:
-    """The per-episode row of ``episodes.csv``."""
+    """The per-episode row of ``episodes.csv``: dt s control period, f_safe N (FV metric).
+
+    A value that does not exist is ``None`` (JSON ``null``): the time to completion of an
+    episode that did not succeed, the last goal distance or planning time of one with no
+    step.
+    """
     a = tr.arrays()
     return {
         "seed": tr.seed,
         "success": tr.success,
         "steps": tr.steps,
-        "ttc_s": tr.steps * dt if tr.success else float("nan"),
+        "ttc_s": tr.steps * dt if tr.success else None,
         "fv": force_violations(a["forces"], f_safe),
         "jerk": mean_jerk(a["actions"], dt),
         "action_mag": mean_action_magnitude(a["actions"]),
         "max_force": float(a["forces"].max()) if len(a["forces"]) else 0.0,
         "max_unsensed": float(a["unsensed"].max()) if len(a["unsensed"]) else 0.0,
-        "final_goal_dist": float(a["goal_dist"][-1]) if len(a["goal_dist"]) else float("nan"),
-        "plan_ms_median": float(np.median(tr.plan_ms)) if tr.plan_ms else float("nan"),
+        "final_goal_dist": float(a["goal_dist"][-1]) if len(a["goal_dist"]) else None,
+        "plan_ms_median": float(np.median(tr.plan_ms)) if tr.plan_ms else None,
     }
 
 
 def save_trace(tr: EpisodeTrace, path: Path) -> None:
-    np.savez_compressed(path, **tr.arrays(), success=tr.success, seed=tr.seed)
+    """The episode's arrays as a compressed ``.npz``, written atomically."""
+    from tactic.eval.files import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **tr.arrays(), success=tr.success, seed=tr.seed)
 
 
 def torch_threads(n: int | None) -> None:
@@ -93,13 +116,26 @@ def torch_threads(n: int | None) -> None:
         torch.set_num_threads(n)
 
 
+class EpisodeFileError(RuntimeError):
+    """A finished episode's record cannot be reused: unreadable, or run with other settings.
+
+    ``path`` is the record; ``reason`` says what is wrong with it.
+    """
+
+    def __init__(self, path: Path, reason: str) -> None:
+        self.path, self.reason = Path(path), reason
+        super().__init__(f"{path}: {reason}")
+
+
 @dataclass(frozen=True)
 class EpisodeJob:
     """One seeded episode of one controller on one task, and where its files go.
 
-    Results land in ``out/episodes/<label>/<seed>.json`` (+ ``.npz`` trace); a job whose
-    JSON exists is finished (resumable runs skip it). ``plot``/``video`` also write the
-    force plot / mp4 of this episode next to ``out``.
+    Results land in ``out/episodes/<label>/<seed>.json`` (+ ``.npz`` trace), both written
+    atomically; a job whose JSON exists is finished (resumable runs skip it) provided the
+    record's ``provenance`` (:mod:`tactic.eval.provenance`) equals this job's.
+    ``plot``/``video`` also write the force plot / mp4 of this episode next to ``out``.
+    ``checkpoints`` are ``make_controller`` keywords (checkpoint files).
     """
 
     task: str
@@ -111,13 +147,43 @@ class EpisodeJob:
     checkpoints: tuple[tuple[str, object], ...] = ()
     plot: bool = False
     video: bool = False
+    provenance: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
     def path(self) -> Path:
         return Path(self.out) / "episodes" / self.label / f"{self.seed}.json"
 
+    def record(self) -> dict | None:
+        """The finished record, or None if the episode has not run.
+
+        Raises:
+            EpisodeFileError: the record is unreadable (a truncated or edited file), or was
+                produced with other settings than this job's (it says which differ).
+        """
+        from tactic.eval.provenance import differences
+
+        try:
+            text = self.path.read_text()
+        except FileNotFoundError:
+            return None
+        try:
+            rec = json.loads(text)
+            if not isinstance(rec, dict) or "success" not in rec or "steps" not in rec:
+                raise ValueError("not an episode record")
+        except ValueError as e:  # json.JSONDecodeError is a ValueError
+            raise EpisodeFileError(self.path, f"unreadable episode record ({e})") from None
+        if self.provenance:
+            diff = differences(rec.get("provenance"), self.provenance)
+            if diff:
+                raise EpisodeFileError(self.path, "run with other settings: " + "; ".join(diff))
+        return rec
+
     def done(self) -> dict | None:
-        return json.loads(self.path.read_text()) if self.path.exists() else None
+        """The finished row (without its provenance), or None; see :meth:`record`."""
+        rec = self.record()
+        if rec is None:
+            return None
+        return {k: v for k, v in rec.items() if k != "provenance"}
 
 
 # per process: the controller and env of the last job's (task, controller), reused by the
@@ -134,18 +200,20 @@ def _loaded(job: EpisodeJob):
         for _, env in _LOADED.values():
             env.close()
         _LOADED.clear()
-        spec = CONTROLLERS[job.controller]
-        ctrl = make_controller(job.controller, **dict(job.checkpoints))
-        env = make(job.task, seed=job.seed, images=spec.uses_images, **dict(job.env_kwargs))
+        images = CONTROLLERS[job.controller].uses_images
+        env = make(job.task, seed=job.seed, images=images, **dict(job.env_kwargs))
+        ctrl = make_controller(job.controller, task=env.task, **dict(job.checkpoints))
         _LOADED[key] = (ctrl, env)
     return _LOADED[key]
 
 
 def run_job(job: EpisodeJob) -> dict:
     """Run one episode job, write its JSON / trace (and plot / video), return its row."""
-    from tactic.eval.report import plot_episode, write_json, write_video
+    from tactic.eval.files import write_json_atomic
+    from tactic.eval.report import plot_episode, write_video
 
     ctrl, env = _loaded(job)
+    task = env.task
     job.path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tr = run_episode(env, ctrl, job.seed, record_frames=job.video)
@@ -153,20 +221,21 @@ def run_job(job: EpisodeJob) -> dict:
     row = {
         "controller": job.label,
         "task": job.task,
-        **episode_record(tr, env.cfg.control_dt, env.cfg.f_safe),
+        **episode_record(tr, task.control_dt, task.f_safe),
         "wall_s": wall,
     }
     out = Path(job.out)
     stem = f"{job.label}_seed{job.seed}"
     if job.video and tr.frames:
-        write_video(tr.frames, tr.arrays()["forces"], env.cfg.f_safe, out / f"{stem}.mp4")
+        write_video(tr.frames, tr.arrays()["forces"], task.f_safe, out / f"{stem}.mp4")
     if job.plot:
         title = f"{job.label}, {job.task} seed {job.seed}"
         plot_episode(
-            tr.arrays(), env.cfg.control_dt, env.cfg.f_safe, out / f"{stem}_forces.png", title=title
+            tr.arrays(), task.control_dt, task.f_safe, out / f"{stem}_forces.png", title=title
         )
     save_trace(tr, job.path.with_suffix(".npz"))
-    write_json(job.path, row)  # last: its existence marks the job finished
+    # last: its existence marks the job finished
+    write_json_atomic(job.path, {**row, "provenance": job.provenance})
     return row
 
 
@@ -183,10 +252,15 @@ def run_jobs(
 ) -> list[dict]:
     """Run episode jobs in this process (``workers <= 1``) or in worker processes.
 
-    Workers are ``spawn``ed (MuJoCo's GL contexts and torch threads do not survive a fork),
-    each with ``threads`` torch threads; results are identical to a serial run because every
-    episode resets the controller and seeds the env. ``on_done(job, row)`` is called in
-    this process as each job finishes (progress bars). Returns the rows in job order.
+    Workers are ``spawn``ed (:func:`tactic.eval.pool.run_pool`), each with ``threads`` torch
+    threads; results are identical to a serial run because every episode resets the
+    controller and seeds the env. ``on_done(job, row)`` is called in this process as each
+    job finishes (progress bars). Returns the rows in job order.
+
+    Raises:
+        tactic.eval.pool.Interrupted: SIGINT / SIGTERM inside
+            :func:`tactic.eval.pool.stop_on_signals`; the finished jobs' files are complete,
+            queued jobs did not start and the workers are stopped.
     """
     jobs = list(jobs)
     rows: dict[int, dict] = {}
@@ -196,17 +270,12 @@ def run_jobs(
             if on_done:
                 on_done(job, rows[i])
         return [rows[i] for i in range(len(jobs))]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from tactic.eval.pool import run_pool
 
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(threads,)
-    ) as ex:
-        futures = {ex.submit(run_job, job): i for i, job in enumerate(jobs)}
-        for f in as_completed(futures):
-            i = futures[f]
-            rows[i] = f.result()
-            if on_done:
-                on_done(jobs[i], rows[i])
+    def done(i: int, row: dict) -> None:
+        rows[i] = row
+        if on_done:
+            on_done(jobs[i], row)
+
+    run_pool(run_job, jobs, workers, done, initializer=_init_worker, initargs=(threads,))
     return [rows[i] for i in range(len(jobs))]

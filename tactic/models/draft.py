@@ -36,11 +36,22 @@ from tactic.models.world_model import (
     CHECKPOINT_FORMAT,
     WorldModel,
     check_checkpoint,
+    infer_sizes,
     load_checked,
     own_hyperparameters,
 )
 
 _NON_ARCH = {"teacher", "lr", "weight_decay", "gt_weight", "teacher_hparams"}
+
+
+def _teacher_sizes(ckpt: dict) -> dict:
+    """The embedded world model's sizes that an older draft checkpoint lacks (see
+    :func:`~tactic.models.world_model.infer_sizes`), as a ``teacher_hparams`` override."""
+    hp = ckpt.get("hyper_parameters", {}).get("teacher_hparams")
+    if hp is None:
+        return {}
+    sizes = infer_sizes(hp, ckpt.get("state_dict", {}), prefix="full.")
+    return {"teacher_hparams": {**hp, **sizes}} if sizes else {}
 
 
 class DraftWorldModel(pl.LightningModule):
@@ -68,7 +79,7 @@ class DraftWorldModel(pl.LightningModule):
         super().__init__()
         if teacher_hparams is None and teacher is None:
             raise ValueError("DraftWorldModel needs a teacher checkpoint path")
-        if teacher_hparams is None and not Path(teacher).is_file():
+        if teacher_hparams is None and not Path(teacher).expanduser().exists():
             raise FileNotFoundError(
                 f"teacher checkpoint {teacher} not found: train the world model first "
                 "(tactic fit --config configs/maze/world_model_cpu.yaml) and pass its "
@@ -89,8 +100,13 @@ class DraftWorldModel(pl.LightningModule):
 
     @classmethod
     def load(cls, path: str | Path, map_location: Any = "cpu") -> DraftWorldModel:
-        """Load a draft checkpoint (weights-only, safe), in eval mode."""
-        return load_checked(cls, path, map_location, _NON_ARCH)
+        """Load a draft checkpoint (weights-only, safe), in eval mode.
+
+        Raises:
+            FileNotFoundError, IsADirectoryError, ValueError: the file is missing, a
+                directory, empty or unreadable, or holds another model (messages name it).
+        """
+        return load_checked(cls, path, map_location, _NON_ARCH, _teacher_sizes)
 
     def train(self, mode: bool = True) -> DraftWorldModel:
         super().train(mode)
@@ -119,7 +135,7 @@ class DraftWorldModel(pl.LightningModule):
         self, z_context: Tensor, actions: Tensor, context_actions: Tensor | None = None
     ) -> Tensor:
         """Draft rollout, same contract as :meth:`WorldModel.rollout`: (N, H, d_z)."""
-        return self.full._rollout(self.draft.rollout, z_context, actions, context_actions)
+        return self.full.rollout_with(self.draft.rollout, z_context, actions, context_actions)
 
     # ------------------------------------------------------------------ training
     def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:

@@ -2,16 +2,24 @@
 
 ``z_t = concat(vision(rgb), vision(depth), vision(mask), taxels(f), proprio(q, qd))``, with one
 vision backbone shared by the three images and run in a single batched forward pass (paper,
-"Encoding multimodal observations" and Appendix B2). Two backbones sit behind one interface
-(``forward(images (N, 3, H, W)) -> (N, out_dim)``):
+"Encoding multimodal observations" and Appendix B2). Vision backbones are registered by name
+in :data:`BACKBONES` and sit behind one interface (``forward(images (N, 3, H, W)) -> (N,
+out_dim)``):
 
-* :class:`SmallViT`: a small ViT trained from scratch, sized for this CPU.
-* :class:`DINOv3Backbone`: the DINOv3 ViT loaded from a local Hugging Face folder.
+* ``vit`` -> :class:`SmallViT`: a small ViT trained from scratch, sized for this CPU.
+* ``dinov3`` -> :class:`DINOv3Backbone`: the DINOv3 ViT loaded from a local Hugging Face folder.
+
+A new backbone (V-JEPA 2, DINO-WM, ...) is a new module with one registration; the world model
+builds it by name (``WorldModel(backbone="name", backbone_options={...})``)::
+
+    @BACKBONES.register("my-backbone", description="...")
+    class MyBackbone(nn.Module):
+        def __init__(self, image_size, pool="cls_mean", freeze=False, width=64): ...
 
 Examples:
     >>> import torch
     >>> enc = ObservationEncoder(SmallViT(image_size=16, patch_size=8, dim=32, depth=1, heads=2),
-    ...                          image_size=16)
+    ...                          image_size=16, n_dof=7, n_taxels=22)
     >>> z = enc.forward_tensors(torch.zeros(4, 16, 16, 3, dtype=torch.uint8), torch.ones(4, 16, 16),
     ...                         torch.zeros(4, 16, 16), torch.zeros(4, 22), torch.zeros(4, 7),
     ...                         torch.zeros(4, 7))
@@ -31,6 +39,8 @@ from tensordict import TensorDictBase
 from torch import Tensor, nn
 
 from tactic import keys
+from tactic.models.predictor import infer_size
+from tactic.registry import Registry
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +57,24 @@ DINOV3_HELP = (
     "then copy the folder here. Loading also needs the optional extra: "
     "`pip install 'tactic[dinov3]'` (transformers>=4.56)."
 )
+
+
+BACKBONES: Registry[nn.Module] = Registry("backbone")
+"""Vision backbones of the observation encoder, by name.
+
+A backbone is an ``nn.Module`` class (or builder) called with the keywords ``image_size``
+((h, w) px, the size of the images it will see), ``pool`` (a name of :data:`POOLS`) and
+``freeze`` (no gradients), plus options of its own (the world model's ``backbone_options``). It
+has an ``out_dim`` attribute and maps ImageNet-normalised images (N, 3, h, w) to features
+(N, out_dim). It may define ``rebuild_options() -> dict``: keywords that rebuild its
+architecture without the files it was loaded from; the world model stores them in its
+hyper-parameters, so its checkpoint alone rebuilds the model.
+
+Registration metadata ``world_model_args`` (keyword -> :class:`~tactic.models.WorldModel`
+argument) names world-model arguments that feed a keyword; the two built-in backbones use it
+for their configuration keys (``vit_*``, ``backbone_path``, ``dinov3_config``), which predate
+the registry. A new backbone takes its options from ``backbone_options`` alone.
+"""
 
 
 def pool_tokens(cls: Tensor, patches: Tensor, pool: str) -> Tensor:
@@ -73,6 +101,12 @@ def _pair(size: int | Sequence[int]) -> tuple[int, int]:
     return int(h), int(w)
 
 
+@BACKBONES.register(
+    "vit",
+    description="small ViT trained from scratch (sized for a CPU)",
+    world_model_args={"patch_size": "vit_patch_size", "dim": "vit_dim", "depth": "vit_depth",
+                      "heads": "vit_heads"},
+)  # fmt: skip
 class SmallViT(nn.Module):
     """A ViT trained from scratch: patch embedding, CLS token, pre-norm blocks, pooled output.
 
@@ -82,6 +116,7 @@ class SmallViT(nn.Module):
         dim, depth, heads: token width, blocks, attention heads.
         mlp_ratio: MLP hidden width over ``dim``.
         pool: ``cls`` | ``mean`` (over patches) | ``cls_mean`` (both, concatenated).
+        freeze: no gradients into the ViT.
     """
 
     def __init__(
@@ -93,6 +128,7 @@ class SmallViT(nn.Module):
         heads: int = 4,
         mlp_ratio: float = 4.0,
         pool: str = "cls_mean",
+        freeze: bool = False,
     ) -> None:
         super().__init__()
         h, w = _pair(image_size)
@@ -110,6 +146,8 @@ class SmallViT(nn.Module):
         )  # fmt: skip
         self.blocks = nn.TransformerEncoder(layer, depth, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(dim)
+        if freeze:
+            self.requires_grad_(False)
 
     def forward(self, x: Tensor) -> Tensor:
         """Normalised images (N, 3, H, W) -> pooled features (N, out_dim)."""
@@ -124,7 +162,8 @@ class SmallViT(nn.Module):
         return pool_tokens(t[:, 0], t[:, 1:], self.pool)
 
 
-def _import_transformers():
+def import_transformers():
+    """The ``transformers`` module, with a message saying what to install if it is missing."""
     try:
         import transformers
     except ImportError as e:  # a clear message instead of a bare ModuleNotFoundError
@@ -140,6 +179,11 @@ def _import_transformers():
     return transformers
 
 
+@BACKBONES.register(
+    "dinov3",
+    description="DINOv3 ViT from a local Hugging Face folder (the paper's backbone)",
+    world_model_args={"path": "backbone_path", "config": "dinov3_config"},
+)  # fmt: skip
 class DINOv3Backbone(nn.Module):
     """DINOv3 ViT loaded from a local folder in Hugging Face ``transformers`` format.
 
@@ -148,24 +192,29 @@ class DINOv3Backbone(nn.Module):
     ``model.safetensors``. Other DINOv3 ViT sizes in the same format load the same way.
 
     Args:
-        path: the weights folder.
+        path: the weights folder (None: build from ``config``).
         freeze: keep the backbone frozen (no gradients, always in eval mode).
         pool: ``cls`` (DINOv3's pooler output) | ``mean`` (patch tokens) | ``cls_mean``.
         config: a ``DINOv3ViTConfig.to_dict()``; when given and ``path`` does not exist the
             architecture is built from it with random weights, to be filled from a checkpoint's
             state dict (so a world-model checkpoint loads without the original folder).
+        image_size: (h, w) px of the images it will see; DINOv3 takes any multiple of its patch
+            size, so it is accepted (the registry's common keyword) and not needed.
     """
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         freeze: bool = True,
         pool: str = "cls_mean",
         config: dict | None = None,
+        image_size: int | Sequence[int] | None = None,
     ) -> None:
         super().__init__()
-        tf = _import_transformers()
-        p = Path(path).expanduser()
+        if path is None and config is None:
+            raise ValueError("backbone='dinov3' needs backbone_path (a Hugging Face folder)")
+        tf = import_transformers()
+        p = Path(path or "").expanduser()
         if (p / "config.json").is_file():
             tf.utils.logging.disable_progress_bar()
             self.model = tf.DINOv3ViTModel.from_pretrained(str(p)).float()
@@ -188,6 +237,10 @@ class DINOv3Backbone(nn.Module):
         d = self.model.config.to_dict()
         keep = set(type(self.model.config)().to_dict())  # the config's own fields only
         return {k: v for k, v in d.items() if k in keep and k != "transformers_version"}
+
+    def rebuild_options(self) -> dict:
+        """Keywords that rebuild this architecture without the weights folder."""
+        return {"config": self.config_dict()}
 
     def train(self, mode: bool = True) -> DINOv3Backbone:
         super().train(mode)
@@ -224,7 +277,7 @@ class CoordConv1d(nn.Module):
 
 
 class TaxelEncoder(nn.Module):
-    """Taxel forces (N, n_taxels) in N -> embedding (N, out_dim).
+    """Taxel forces (N, n_taxels) in N -> embedding (N, out_dim), ``n_taxels`` of the robot.
 
     ``log1p(f / force_scale)`` per taxel, CoordConv1d layers with ReLU over the fixed taxel
     ordering, then the feature map (channels x taxels) flattened and projected, so the
@@ -234,7 +287,7 @@ class TaxelEncoder(nn.Module):
     def __init__(
         self,
         out_dim: int = 48,
-        n_taxels: int = keys.N_TAXELS,  # N_s
+        n_taxels: int | None = None,  # N_s, taxels of the robot's skin (required)
         channels: int = 16,
         depth: int = 2,
         kernel_size: int = 3,
@@ -242,6 +295,8 @@ class TaxelEncoder(nn.Module):
         force_scale: float = 2.0,  # N; f_min, so the contact threshold maps to log(2)
     ) -> None:
         super().__init__()
+        if n_taxels is None:
+            raise ValueError("TaxelEncoder needs n_taxels (the taxels of the robot's skin)")
         layers: list[nn.Module] = []
         c = 1
         for _ in range(depth):
@@ -264,16 +319,20 @@ class TaxelEncoder(nn.Module):
 
 
 class ProprioEncoder(nn.Module):
-    """Joint state -> embedding: an MLP on (sin q, cos q, qd / qd_std), (N, 3 n_dof)."""
+    """Joint state -> embedding: an MLP on (sin q, cos q, qd / qd_std), (N, 3 n_dof).
+
+    ``n_dof`` is the robot's joint count; None takes it from the length of ``qd_std``.
+    """
 
     def __init__(
         self,
         out_dim: int = 48,
         hidden: int = 128,
-        n_dof: int = keys.N_DOF,
+        n_dof: int | None = None,  # n, joints
         qd_std: Sequence[float] | None = None,  # rad/s, per joint; None: unit scale
     ) -> None:
         super().__init__()
+        n_dof = infer_size(n_dof, "n_dof", qd_std)
         std = torch.ones(n_dof) if qd_std is None else torch.as_tensor(qd_std, dtype=torch.float32)
         self.register_buffer("qd_std", std.clamp_min(1e-3))
         self.net = nn.Sequential(
@@ -319,7 +378,9 @@ class ObservationEncoder(nn.Module):
         use_mask: False drops the proximity-mask image (with ``use_tactile=False``:
             TACTIC-NoTacNoMask).
         taxel_channels, taxel_coords: taxel CoordConv width; False removes the position channel.
+        n_taxels: taxels of the robot's skin (needed with ``use_tactile``).
         qd_std: per-joint velocity scale for the proprioceptive encoder, rad/s.
+        n_dof: joints of the arm; None: the length of ``qd_std``.
 
     ``d_z = n_images * vision_dim + tactile_dim * use_tactile + proprio_dim``; the paper's
     384 is 3 * 96 + 48 + 48. The ablations drop their embeddings, so their d_z is smaller.
@@ -338,8 +399,9 @@ class ObservationEncoder(nn.Module):
         use_mask: bool = True,
         taxel_channels: int = 16,
         taxel_coords: bool = True,
-        n_taxels: int = keys.N_TAXELS,
-        qd_std: Sequence[float] | None = None,
+        n_taxels: int | None = None,  # N_s
+        qd_std: Sequence[float] | None = None,  # rad/s
+        n_dof: int | None = None,  # n
     ) -> None:
         super().__init__()
         self.backbone = backbone
@@ -358,7 +420,7 @@ class ObservationEncoder(nn.Module):
             if use_tactile
             else None
         )
-        self.proprio = ProprioEncoder(proprio_dim, qd_std=qd_std)
+        self.proprio = ProprioEncoder(proprio_dim, n_dof=n_dof, qd_std=qd_std)
         self.latent_dim = (
             self.n_images * vision_dim + (tactile_dim if use_tactile else 0) + proprio_dim
         )

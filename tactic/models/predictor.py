@@ -6,7 +6,7 @@ token is ``z_hat_{t+1}``. Rollouts slide the window: append the prediction, drop
 
 Examples:
     >>> import torch
-    >>> enc = ActionEncoder(action_dim=4)
+    >>> enc = ActionEncoder(action_dim=4, n_dof=7)
     >>> f = LatentPredictor(latent_dim=16, action_dim=4, context=3, dim=32, depth=2, heads=4)
     >>> z_ctx, u = torch.randn(5, 3, 16), torch.randn(5, 2 + 8, 7)   # (N, L, d), (N, L-1+H, 7)
     >>> sliding_window_rollout(f.step, z_ctx, enc(u)).shape           # (N, H, d)
@@ -21,8 +21,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from tactic import keys
-
 StepFn = Callable[[Tensor, Tensor], Tensor]  # (z (N, L, d), c (N, L, d_a)) -> z_next (N, d)
 
 
@@ -36,18 +34,19 @@ class ActionEncoder(nn.Module):
 
     Args:
         action_dim: d_a, embedding width.
-        n_dof: action size (joint velocities, rad/s).
+        n_dof: action size n (joint velocities, rad/s); None: the length of ``mean`` or ``std``.
         mean, std: per-dimension action statistics; buffers, so they travel in checkpoints.
     """
 
     def __init__(
         self,
         action_dim: int = 10,  # d_a
-        n_dof: int = keys.N_DOF,
+        n_dof: int | None = None,  # n
         mean: Sequence[float] | None = None,
         std: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
+        n_dof = infer_size(n_dof, "n_dof", mean, std)
         m = torch.zeros(n_dof) if mean is None else torch.as_tensor(mean, dtype=torch.float32)
         s = torch.ones(n_dof) if std is None else torch.as_tensor(std, dtype=torch.float32)
         if m.shape != (n_dof,) or s.shape != (n_dof,):
@@ -64,6 +63,26 @@ class ActionEncoder(nn.Module):
         lead = x.shape[:-2]
         x = x.reshape(-1, *x.shape[-2:]).transpose(1, 2)  # (B, n_dof, T)
         return self.conv(x).transpose(1, 2).reshape(*lead, x.shape[-1], -1)
+
+
+def infer_size(size: int | None, name: str, *stats: Sequence[float] | None) -> int:
+    """``size``, or else the length of the first of ``stats`` that is given.
+
+    Sizes come from the robot or the data (linked by ``tactic fit``), never from a constant;
+    per-dimension statistics carry the size with them.
+
+    Raises:
+        ValueError: when neither a size nor statistics are given.
+    """
+    if size is not None:
+        return int(size)
+    for s in stats:
+        if s is not None:
+            return len(s)
+    raise ValueError(
+        f"{name} is not known: pass it (the robot's size; `tactic fit` links it from the "
+        "DataModule) or per-dimension statistics"
+    )
 
 
 def modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:

@@ -9,6 +9,12 @@ advantage clipped). All networks: 2-layer MLPs, ReLU, dropout 0.1; AdamW lr 3e-4
 At planning time the terminal term ``-lambda_V V(z_hat_{t+H}, z_g)`` (lambda_V = 0.1) is
 added to the MPPI cost (:func:`value_terminal_cost`).
 
+Progress heads (paper, Appendix "Progress Variables and Subgoals"): with ``progress_dim`` > 0 a
+head ``xi(z)`` regresses the dataset's progress variables, so that at test time the progress of
+an observation is predicted from its latent (:meth:`GoalConditionedIQL.predict_progress`) and
+the active subgoal advances with :func:`advance_subgoal`, without the markers that labelled the
+data.
+
 Written plainly rather than with torchrl's ``IQLLoss``: that loss expects an actor with a
 distribution output and observation keys of an environment; the paper's critic is a
 goal-conditioned latent one with a target *value* network.
@@ -17,10 +23,15 @@ goal-conditioned latent one with a target *value* network.
 from __future__ import annotations
 
 import copy
+from pathlib import Path
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
 from torch import nn
+
+from tactic.models.heads import mlp
+from tactic.models.world_model import read_checkpoint
 
 VALUE_FORMAT = 1  # bump when a change makes old value checkpoints unloadable
 
@@ -38,19 +49,6 @@ def goal_features(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
     """``[z, z_g, z_g - z]`` (..., 3 d)."""
     z_goal = z_goal.expand_as(z)
     return torch.cat([z, z_goal, z_goal - z], -1)
-
-
-def mlp(d_in: int, d_out: int, hidden: int, dropout: float) -> nn.Sequential:
-    """Two hidden ReLU layers with dropout."""
-    return nn.Sequential(
-        nn.Linear(d_in, hidden),
-        nn.ReLU(),
-        nn.Dropout(dropout),
-        nn.Linear(hidden, hidden),
-        nn.ReLU(),
-        nn.Dropout(dropout),
-        nn.Linear(hidden, d_out),
-    )
 
 
 class GoalConditionedIQL(pl.LightningModule):
@@ -86,12 +84,12 @@ class GoalConditionedIQL(pl.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.progress = ProgressHead(latent_dim, progress_dim) if progress_dim else None
-        d = 3 * latent_dim
-        self.q1 = mlp(d + action_dim, 1, hidden, dropout)
-        self.q2 = mlp(d + action_dim, 1, hidden, dropout)
-        self.v = mlp(d, 1, hidden, dropout)
+        d, h = 3 * latent_dim, (hidden, hidden)  # every network: two hidden layers + dropout
+        self.q1 = mlp(d + action_dim, h, 1, dropout)
+        self.q2 = mlp(d + action_dim, h, 1, dropout)
+        self.v = mlp(d, h, 1, dropout)
         self.v_target = copy.deepcopy(self.v).requires_grad_(False)
-        self.actor = mlp(d, action_dim, hidden, dropout)
+        self.actor = mlp(d, h, action_dim, dropout)
         self.automatic_optimization = False
 
     # ---------------------------------------------------------------- checkpoints
@@ -99,14 +97,18 @@ class GoalConditionedIQL(pl.LightningModule):
         checkpoint["tactic_value_format"] = VALUE_FORMAT
 
     @classmethod
-    def load(cls, path, latent_dim: int | None = None, map_location="cpu") -> GoalConditionedIQL:
+    def load(
+        cls, path: str | Path, latent_dim: int | None = None, map_location: Any = "cpu"
+    ) -> GoalConditionedIQL:
         """Load a value checkpoint (weights-only) in eval mode, checking format and latent size.
 
         Raises:
-            ValueError: for another checkpoint format, or a latent size that does not match
-                the world model it will score (``latent_dim``).
+            FileNotFoundError, IsADirectoryError: ``path`` is missing or a directory.
+            ValueError: an empty or unreadable file, another checkpoint format, or a latent
+                size that does not match the world model it will score (``latent_dim``).
+            pickle.UnpicklingError: the file would run code when unpickled (refused).
         """
-        ckpt = torch.load(str(path), map_location=map_location, weights_only=True)
+        ckpt = read_checkpoint(path, "value checkpoint", map_location)
         fmt = ckpt.get("tactic_value_format")
         if fmt != VALUE_FORMAT:
             raise ValueError(
@@ -135,6 +137,19 @@ class GoalConditionedIQL(pl.LightningModule):
     def policy(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
         """The AWR actor's action (..., n)."""
         return self.actor(goal_features(z, z_goal))
+
+    def predict_progress(self, z: torch.Tensor) -> torch.Tensor:
+        """Progress variables xi predicted from latents: (..., d_z) -> (..., d_g).
+
+        What subgoal switching reads at test time (:func:`advance_subgoal`), where the
+        measured progress of the dataset is not available.
+
+        Raises:
+            ValueError: the model was built without progress heads (``progress_dim`` = 0).
+        """
+        if self.progress is None:
+            raise ValueError("this value model has no progress heads (progress_dim=0)")
+        return self.progress(z)
 
     # ---------------------------------------------------------------- losses
     def losses(self, batch: dict) -> dict[str, torch.Tensor]:
@@ -192,11 +207,15 @@ class GoalConditionedIQL(pl.LightningModule):
 
 
 class ProgressHead(nn.Module):
-    """Predicts the dataset's progress variables xi (..., d_g) from z (..., d_z)."""
+    """Predicts the dataset's progress variables xi (..., d_g) from z (..., d_z).
+
+    Two hidden ReLU layers of width ``hidden``, trained with MSE against the labelled xi.
+    """
 
     def __init__(self, latent_dim: int, progress_dim: int, hidden: int = 128) -> None:
         super().__init__()
-        self.net = mlp(latent_dim, progress_dim, hidden, dropout=0.0)
+        # dropout 0 keeps the Dropout layers (and the state-dict keys of shipped checkpoints)
+        self.net = mlp(latent_dim, (hidden, hidden), progress_dim, dropout=0.0)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return self.net(z)
@@ -204,6 +223,9 @@ class ProgressHead(nn.Module):
 
 def advance_subgoal(xi: torch.Tensor, subgoals: torch.Tensor, g: int, delta: float) -> int:
     """Subgoal switching: move to ``g + 1`` when ``||xi - xi_g^(g)|| <= delta_xi``.
+
+    At test time ``xi`` is the progress predicted from the current latent,
+    ``value_model.predict_progress(z_t)``.
 
     Args:
         xi: (d_g,) current (measured or predicted) progress.

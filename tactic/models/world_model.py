@@ -3,9 +3,10 @@
 Train with ``tactic fit --config configs/maze/world_model_cpu.yaml``; the DataModule's action
 statistics, velocity scale, image size, taxel count, L and H are linked into ``action_mean``/
 ``action_std``/``qd_std``/``image_size``/``n_taxels``/``context``/``horizon`` by
-:mod:`tactic.cli.fit`. A batch is a TensorDict with batch size
-(B, T), T = L + H, holding the observation keys of :mod:`tactic.keys` and ``keys.ACTION`` (the
-action at index t is executed after observation t).
+:mod:`tactic.cli.fit`; the joint count ``n_dof`` is the length of the action statistics unless
+given (sizes come from the robot and the data, never from constants). A batch is a TensorDict
+with batch size (B, T), T = L + H, holding the observation keys of :mod:`tactic.keys` and
+``keys.ACTION`` (the action at index t is executed after observation t).
 
 Logged metrics (CSV logger by default; ``configs/maze/wandb.yaml`` adds wandb offline):
     ``train/*`` and ``val/*`` loss terms (teacher, multistep, contact_bce, joint_mse, var_hinge)
@@ -17,14 +18,15 @@ Logged metrics (CSV logger by default; ``configs/maze/wandb.yaml`` adds wandb of
     variants decode the encoded latents.
 
 Planner-side API (all batched over leading dims):
-    ``encode(obs) -> z (..., d_z)``; ``rollout(z_context (N, L, d_z), actions (N, H, 7)) ->
-    (N, H, d_z)``; ``decode_contacts(z) -> probs (..., 22)``; ``decode_joints(z) -> (..., 14)``.
+    ``encode(obs) -> z (..., d_z)``; ``rollout(z_context (N, L, d_z), actions (N, H, n_dof)) ->
+    (N, H, d_z)``; ``decode_contacts(z) -> probs (..., n_taxels)``; ``decode_joints(z) -> (...,
+    2 n_dof)``.
 
 Examples:
     >>> from tactic import keys
     >>> from tactic.models import WorldModel
-    >>> from tactic.models.testing import synthetic_batch
-    >>> m = WorldModel(**WorldModel.TINY, image_size=16).eval()
+    >>> from tactic.testing.models import synthetic_batch
+    >>> m = WorldModel(**WorldModel.TINY, image_size=16, n_dof=7, n_taxels=22).eval()
     >>> batch = synthetic_batch(2, 11, image_size=16)
     >>> z = m.encode(batch)                                       # (2, 11, d_z)
     >>> m.rollout(z[:, :3], batch[keys.ACTION][:, 2:10]).shape    # (N, H, d_z)
@@ -34,7 +36,8 @@ Examples:
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Mapping, Sequence
+import pickle
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -43,10 +46,11 @@ import lightning.pytorch as pl
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
-from torch import Tensor
+from torch import Tensor, nn
 
 from tactic import keys
-from tactic.models.encoders import DINOv3Backbone, ObservationEncoder, SmallViT
+from tactic.checkpoints import check_file
+from tactic.models.encoders import BACKBONES, ObservationEncoder
 from tactic.models.heads import (
     ContactDecoder,
     JointDecoder,
@@ -62,11 +66,10 @@ from tactic.models.losses import (
     latent_sq_error,
     variance_hinge,
 )
-from tactic.models.predictor import ActionEncoder, LatentPredictor
+from tactic.models.predictor import ActionEncoder, LatentPredictor, infer_size
 
 log = logging.getLogger(__name__)
 
-BACKBONES = ("vit", "dinov3")
 CHECKPOINT_FORMAT = 1  # bump when a change makes old checkpoints unloadable
 # hyper-parameters that do not change the module structure; the rest must match on load
 _NON_ARCH = {
@@ -146,21 +149,87 @@ def load_checked(
     path: str | Path,
     map_location: Any,
     non_arch: set[str],
+    defaults: Callable[[dict], dict] | None = None,
     **overrides: Any,
 ) -> pl.LightningModule:
     """``cls.load_from_checkpoint`` with weights-only deserialisation and a configuration check.
 
     ``overrides`` of structural hyper-parameters that differ from the checkpoint's are refused
     with a clear message (Lightning would fail later with state-dict size mismatches).
+    ``defaults(checkpoint) -> dict`` gives hyper-parameters that older checkpoints lack
+    (``overrides`` take precedence).
+
+    Raises:
+        FileNotFoundError, IsADirectoryError, ValueError: ``path`` is missing, a directory,
+            empty or not a readable checkpoint (the message names the file).
+        pickle.UnpicklingError: the file would run code when unpickled (refused).
     """
+    ckpt = read_checkpoint(path, f"{cls.__name__} checkpoint")
+    overrides = {**(defaults(ckpt) if defaults is not None else {}), **overrides}
     path = str(path)
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
     check_checkpoint(ckpt, cls.__name__, {**ckpt.get("hyper_parameters", {}), **overrides},
                      non_arch)  # fmt: skip
     model = cls.load_from_checkpoint(
         path, map_location=map_location, weights_only=True, **overrides
     )
     return model.eval()
+
+
+def read_checkpoint(path: str | Path, what: str = "checkpoint", map_location: Any = "cpu") -> dict:
+    """``torch.load`` of a checkpoint file, weights only (no code runs), with errors naming it.
+
+    Raises:
+        FileNotFoundError, IsADirectoryError: ``path`` is missing or a directory.
+        ValueError: the file is empty, truncated or not a checkpoint.
+        pickle.UnpicklingError: the file would run code when unpickled (refused by the
+            weights-only unpickler; the message names the file).
+    """
+    p = check_file(path, what)
+    try:
+        ckpt = torch.load(str(p), map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:  # also the weights-only refusal of code-running pickles
+        raise pickle.UnpicklingError(f"{what} {p} cannot be loaded safely: {e}") from e
+    except (EOFError, RuntimeError, OSError) as e:  # truncated file, not a torch archive
+        raise ValueError(
+            f"{what} {p} is not a readable checkpoint ({type(e).__name__}: {e})"
+        ) from e
+    if not isinstance(ckpt, dict):
+        raise ValueError(f"{what} {p} holds a {type(ckpt).__name__}, not a checkpoint dict")
+    return ckpt
+
+
+def infer_sizes(
+    hparams: Mapping[str, Any], state_dict: Mapping[str, Tensor], prefix: str = ""
+) -> dict[str, int]:
+    """World-model sizes missing from the hyper-parameters of an older checkpoint.
+
+    ``n_dof`` was not a hyper-parameter before sizes came from the robot; without action
+    statistics (whose length gives it) it is read from the action encoder's buffer, and a
+    missing ``n_taxels`` from the contact decoder's output layer.
+
+    Args:
+        hparams: the world model's saved hyper-parameters.
+        state_dict: the checkpoint's state dict; ``prefix`` is the world model's key prefix
+            (``"full."`` inside a draft checkpoint).
+
+    Returns:
+        the sizes to add (empty when the hyper-parameters determine them).
+    """
+    out: dict[str, int] = {}
+    stats = [hparams.get(k) for k in ("action_mean", "action_std", "qd_std")]
+    mean = state_dict.get(f"{prefix}action_encoder.mean")
+    if hparams.get("n_dof") is None and all(s is None for s in stats) and mean is not None:
+        out["n_dof"] = int(mean.shape[0])
+    bias = [k for k in state_dict if k.startswith(f"{prefix}contact_decoder.net.")
+            and k.endswith(".bias")]  # fmt: skip
+    if hparams.get("n_taxels") is None and bias:
+        last = max(bias, key=lambda k: int(k.split(".")[-2]))
+        out["n_taxels"] = int(state_dict[last].shape[0])
+    return out
+
+
+def _saved_sizes(ckpt: dict) -> dict[str, int]:
+    return infer_sizes(ckpt.get("hyper_parameters", {}), ckpt.get("state_dict", {}))
 
 
 _SLIM_KEYS = ("state_dict", "hyper_parameters", "hparams_name", "tactic", "epoch", "global_step",
@@ -173,11 +242,53 @@ def slim_checkpoint(src: str | Path, dst: str | Path) -> Path:
     The result still loads with ``WorldModel.load`` / ``DraftWorldModel.load`` and reproduces
     the same predictions; it cannot resume training.
     """
-    ckpt = torch.load(str(src), map_location="cpu", weights_only=True)
+    ckpt = read_checkpoint(src)
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     torch.save({k: ckpt[k] for k in _SLIM_KEYS if k in ckpt}, dst)
     return dst
+
+
+def build_backbone(
+    name: str,
+    image_size: tuple[int, int] | int,
+    pool: str,
+    freeze: bool,
+    legacy: Mapping[str, Any],
+    options: Mapping[str, Any] | None = None,
+) -> tuple[nn.Module, dict[str, Any], dict[str, Any] | None]:
+    """Build the registered backbone ``name`` for a world model.
+
+    Args:
+        name: a name in :data:`~tactic.models.encoders.BACKBONES`.
+        image_size: (h, w) px (or one int) of the images the backbone sees.
+        pool, freeze: the common keywords of every backbone.
+        legacy: the world model's configuration keys that predate the registry (``vit_*``,
+            ``backbone_path``, ``dinov3_config``); those the entry's ``world_model_args`` names
+            feed its keywords.
+        options: more keywords of the backbone (``backbone_options``), taking precedence.
+
+    Returns:
+        ``(backbone, legacy, options)``: the module, and the configuration updated with the
+        backbone's ``rebuild_options()`` (what rebuilds it without its weight files).
+
+    Raises:
+        KeyError: for an unknown name (listing the known ones); TypeError: for an option the
+        backbone does not take.
+    """
+    entry = BACKBONES.entry(name)
+    fed = dict(entry.meta.get("world_model_args", {}))  # keyword -> world-model argument
+    kw = {k: legacy[arg] for k, arg in fed.items()}
+    kw.update(options or {})
+    net = BACKBONES.make(name, image_size=_size(image_size), pool=pool, freeze=freeze, **kw)
+    legacy, options = dict(legacy), (dict(options) if options is not None else None)
+    rebuild = getattr(net, "rebuild_options", None)
+    for k, v in (rebuild() if callable(rebuild) else {}).items():
+        if k in fed:
+            legacy[fed[k]] = v
+        else:
+            options = {**(options or {}), k: v}
+    return net, legacy, options
 
 
 class WorldModel(pl.LightningModule):
@@ -187,11 +298,15 @@ class WorldModel(pl.LightningModule):
         action_mean, action_std: per-dimension action statistics (rad/s), stored in the
             checkpoint (hyper-parameters and buffers).
         qd_std: per-joint velocity scale for the proprioceptive encoder (rad/s).
-        image_size: observation images, px; n_taxels: taxels of the skin.
+        image_size: observation images, px; n_taxels: taxels of the robot's skin (required).
+        n_dof: joints of the arm (the action size); None: the length of the action statistics.
 
     Args (encoders, C1):
-        backbone: ``vit`` (small, from scratch) or ``dinov3`` (local Hugging Face folder
-            ``backbone_path``, the format of ``facebook/dinov3-vits16-pretrain-lvd1689m``).
+        backbone: a name registered in :data:`tactic.models.encoders.BACKBONES`: ``vit`` (small,
+            from scratch) or ``dinov3`` (local Hugging Face folder ``backbone_path``, the format
+            of ``facebook/dinov3-vits16-pretrain-lvd1689m``).
+        backbone_options: keywords of the registered backbone beyond those the keys below give
+            (a new backbone takes all of its options from here).
         freeze_backbone: no gradients into the backbone (the projections still train).
         vit_*: size of the small ViT; pool: ``cls`` | ``mean`` | ``cls_mean``.
         image_resize: resize images to this square size before the backbone (None: keep).
@@ -223,9 +338,11 @@ class WorldModel(pl.LightningModule):
         action_std: list[float] | None = None,  # per-dim action std, rad/s
         qd_std: list[float] | None = None,  # per-joint velocity std, rad/s
         image_size: int | tuple[int, int] = 64,  # px
-        n_taxels: int = keys.N_TAXELS,  # N_s
+        n_taxels: int | None = None,  # N_s, taxels of the robot's skin (required)
+        n_dof: int | None = None,  # n, joints; None: the length of the action statistics
         # encoders (C1)
         backbone: str = "vit",  # DINOv3 in the paper; the small ViT trains on a CPU
+        backbone_options: dict | None = None,  # more keywords of the registered backbone
         backbone_path: str | None = None,  # HF folder of the DINOv3 weights
         freeze_backbone: bool = False,
         vit_patch_size: int = 8,
@@ -267,47 +384,63 @@ class WorldModel(pl.LightningModule):
         dinov3_config: dict | None = None,  # filled in automatically; rebuilds DINOv3 on load
     ) -> None:
         super().__init__()
-        if backbone not in BACKBONES:
-            raise ValueError(f"unknown backbone {backbone!r}; known: {', '.join(BACKBONES)}")
         action_mean, action_std, qd_std = _floats(action_mean), _floats(action_std), _floats(qd_std)
+        n_dof = infer_size(n_dof, "n_dof", action_mean, action_std, qd_std)
+        if n_taxels is None:
+            raise ValueError(
+                "WorldModel needs n_taxels (the taxels of the robot's skin; `tactic fit` links "
+                "it from the DataModule)"
+            )
         image_size = _size(image_size)
         contact_hidden, joint_hidden = tuple(contact_hidden), tuple(joint_hidden)
         if action_mean is None or action_std is None:
             log.warning("WorldModel built without action statistics: actions are not normalised")
-        res = image_resize or image_size
-        if backbone == "vit":
-            net = SmallViT(res, vit_patch_size, vit_dim, vit_depth, vit_heads, pool=pool)
-        else:
-            if backbone_path is None and dinov3_config is None:
-                raise ValueError("backbone='dinov3' needs backbone_path (a Hugging Face folder)")
-            net = DINOv3Backbone(backbone_path or "", freeze_backbone, pool, dinov3_config)
-            dinov3_config = net.config_dict()
+        # the configuration keys that predate the backbone registry, by name; a registered
+        # backbone says which of them feed its keywords (meta "world_model_args")
+        legacy = {"vit_patch_size": vit_patch_size, "vit_dim": vit_dim, "vit_depth": vit_depth,
+                  "vit_heads": vit_heads, "backbone_path": backbone_path,
+                  "dinov3_config": dinov3_config}  # fmt: skip
+        net, legacy, backbone_options = build_backbone(
+            backbone, image_resize or image_size, pool, freeze_backbone, legacy, backbone_options
+        )
         if freeze_backbone:
             net.requires_grad_(False)
         self.save_hyperparameters()
         # under LightningCLI the recorded values are the CLI's; store the normalised ones
-        # (plain floats, tuples, the DINOv3 architecture) so a checkpoint rebuilds the model
+        # (plain floats, tuples, sizes, the DINOv3 architecture) so a checkpoint rebuilds the
+        # model
         self.hparams.update(
             action_mean=action_mean, action_std=action_std, qd_std=qd_std, image_size=image_size,
-            contact_hidden=contact_hidden, joint_hidden=joint_hidden, dinov3_config=dinov3_config,
+            contact_hidden=contact_hidden, joint_hidden=joint_hidden, n_dof=n_dof,
+            n_taxels=int(n_taxels), dinov3_config=legacy["dinov3_config"],
+            backbone_options=backbone_options,
         )  # fmt: skip
         self.encoder = ObservationEncoder(
             net, image_size, image_resize, depth_max, vision_dim, tactile_dim, proprio_dim,
-            use_tactile, use_mask, n_taxels=n_taxels, qd_std=qd_std,
+            use_tactile, use_mask, n_taxels=n_taxels, qd_std=qd_std, n_dof=n_dof,
         )  # fmt: skip
         d_z = self.encoder.latent_dim
         self.latent_dim = d_z
-        self.action_encoder = ActionEncoder(action_dim, keys.N_DOF, action_mean, action_std)
+        self.action_encoder = ActionEncoder(action_dim, n_dof, action_mean, action_std)
         self.predictor = LatentPredictor(d_z, action_dim, context, pred_dim, pred_depth, pred_heads)
         self.contact_decoder = ContactDecoder(d_z, n_taxels, contact_hidden)
-        self.joint_decoder = JointDecoder(d_z, keys.N_DOF, joint_hidden)
+        self.joint_decoder = JointDecoder(d_z, n_dof, joint_hidden)
         self._val: dict[str, Tensor] = {}
 
     # ------------------------------------------------------------------ planner-side API
     @classmethod
     def load(cls, path: str | Path, map_location: Any = "cpu", **overrides: Any) -> WorldModel:
-        """Load a checkpoint with weights-only (safe) deserialisation, in eval mode."""
-        return load_checked(cls, path, map_location, _NON_ARCH, **overrides)
+        """Load a checkpoint with weights-only (safe) deserialisation, in eval mode.
+
+        Checkpoints written before ``n_dof`` was a hyper-parameter get it from their action
+        statistics (or, without them, from the action encoder's buffer; see
+        :func:`infer_sizes`).
+
+        Raises:
+            FileNotFoundError, IsADirectoryError, ValueError: the file is missing, a
+                directory, empty or unreadable, or holds another model or configuration.
+        """
+        return load_checked(cls, path, map_location, _NON_ARCH, _saved_sizes, **overrides)
 
     @property
     def context(self) -> int:
@@ -318,7 +451,7 @@ class WorldModel(pl.LightningModule):
         return self.encoder(obs)
 
     def embed_actions(self, actions: Tensor) -> Tensor:
-        """phi_act: actions (..., T, 7) rad/s -> (..., T, d_a)."""
+        """phi_act: actions (..., T, n_dof) rad/s -> (..., T, d_a)."""
         return self.action_encoder(actions)
 
     def rollout(
@@ -328,18 +461,24 @@ class WorldModel(pl.LightningModule):
 
         Args:
             z_context: (N, L, d_z) latents z_{t-L+1..t} (N = 1 broadcasts over the actions).
-            actions: (N, H, 7) candidate actions a_t..a_{t+H-1}, rad/s.
-            context_actions: (N or 1, L-1, 7) actions executed after the first L-1 context
+            actions: (N, H, n_dof) candidate actions a_t..a_{t+H-1}, rad/s.
+            context_actions: (N or 1, L-1, n_dof) actions executed after the first L-1 context
                 frames (a_{t-L+1}..a_{t-1}); None assumes the dataset-mean action (less
                 accurate: the model was trained with the true ones).
 
         Returns:
             (N, H, d_z) predicted latents z_hat_{t+1..t+H}.
         """
-        return self._rollout(self.predictor.rollout, z_context, actions, context_actions)
+        return self.rollout_with(self.predictor.rollout, z_context, actions, context_actions)
 
-    def _rollout(self, roll, z_context: Tensor, actions: Tensor, context_actions: Tensor | None):
-        """Shared set-up of the rollouts: ``roll(z (N, L, d_z), c (N, L-1+H, d_a))``."""
+    def rollout_with(
+        self, roll, z_context: Tensor, actions: Tensor, context_actions: Tensor | None = None
+    ) -> Tensor:
+        """:meth:`rollout` through another predictor's ``roll(z (N, L, d_z), c (N, L-1+H, d_a))``.
+
+        The action embedding and the context-action default are this model's (the draft
+        predictor shares them).
+        """
         N, L = actions.shape[0], z_context.shape[1]
         if context_actions is None:
             context_actions = self.action_encoder.mean.expand(1, L - 1, -1)
@@ -351,11 +490,11 @@ class WorldModel(pl.LightningModule):
         return torch.sigmoid(self.contact_decoder(z))
 
     def decode_joints(self, z: Tensor) -> Tensor:
-        """(sin q, cos q) (..., 14) from latents (..., d_z); ``sincos_to_joints`` gives q."""
+        """(sin q, cos q) (..., 2 n_dof) from latents (..., d_z); ``sincos_to_joints`` gives q."""
         return self.joint_decoder(z)
 
     def decode_q(self, z: Tensor) -> Tensor:
-        """Joint positions (..., 7) rad from latents (..., d_z)."""
+        """Joint positions (..., n_dof) rad from latents (..., d_z)."""
         return sincos_to_joints(self.decode_joints(z))
 
     # ------------------------------------------------------------------ training
@@ -371,7 +510,7 @@ class WorldModel(pl.LightningModule):
             self.predictor.step, z, c, L, hp.k_roll, hp.rollout_weight
         )
         labels = (batch.get(keys.TACTILE) > hp.contact_threshold).float()  # (B, T, n_taxels)
-        sincos = joints_to_sincos(batch.get(keys.Q))  # (B, T, 14)
+        sincos = joints_to_sincos(batch.get(keys.Q))  # (B, T, 2 n_dof)
         both = torch.cat([z, z_hat], dim=1)  # decoders see encoded and predicted latents
         contact = F.binary_cross_entropy_with_logits(
             self.contact_decoder(both), torch.cat([labels, labels[:, L:]], dim=1),

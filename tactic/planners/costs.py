@@ -71,25 +71,33 @@ def action_cost(u: torch.Tensor) -> torch.Tensor:
 
 
 def spring_forces(
-    contact_jn: torch.Tensor, dq: torch.Tensor, f0: torch.Tensor, k_spr: float, delta_max: float
+    contact_jn: torch.Tensor, dq: torch.Tensor, f0: torch.Tensor, k_spr: float, f_max: float
 ) -> torch.Tensor:
     """Predicted normal forces of active contacts under the linear spring model.
 
-    Compression starts from the measured force, ``delta_t = clip(f / k_spr, 0, delta_max)``,
+    Compression starts from the measured force, ``delta_t = clip(f, 0, F_max) / k_spr``,
     and accumulates ``delta <- max(0, delta - dx_n)`` with ``dx_n = Jn_hat dq`` (positive
     normal motion is separation); force ``k_spr * delta``.
+
+    The initial compression is clipped as a force (the paper's
+    ``clip(f / k_spr, 0, delta_max)`` with ``delta_max = F_max / k_spr``): a compression
+    bound chosen apart from the fitted ``k_spr`` can sit below ``F_safe / k_spr`` (0.05 m at
+    226.5 N/m is 11.3 N < 15 N), and every contact measured above F_safe was then modelled
+    as safe, so holding still against 60 N cost nothing. Bounding the force keeps every
+    measured force up to ``F_max`` represented; :class:`KinematicCostConfig` requires
+    ``F_max > F_safe``.
 
     Args:
         contact_jn: (N, H, K, n) normal Jacobian rows along the rollout.
         dq: (N, H, n) joint increments per step.
         f0: (K,) measured forces at time t, N.
-        k_spr: spring stiffness, N/m. delta_max: largest initial compression, m.
+        k_spr: spring stiffness, N/m. f_max: largest measured force represented, N.
 
     Returns:
         (N, H, K) forces in N.
     """
     dx = (contact_jn @ dq[..., :, None])[..., 0]  # (N, H, K)
-    delta0 = (f0 / k_spr).clamp(0, delta_max)  # (K,)
+    delta0 = f0.clamp(0, f_max) / k_spr  # (K,) m
     # The clamped scan delta_i = max(0, delta_{i-1} - dx_i) is a reflected random walk: with
     # the unclamped c_i = delta_0 - sum_{l<=i} dx_l, delta_i = c_i - min(0, min_{l<=i} c_l).
     # Three tensor ops instead of two per horizon step.
@@ -124,12 +132,39 @@ class KinematicCostConfig:
     # k_spr, N/m: spring of the force model, fit offline from simulated Maze pushes by
     # `python scripts/fit_spring.py --pushes 48 --seed 0` (checkpoints/k_spr_maze.json)
     k_spr: float = 226.5
-    delta_max: float = 0.05  # delta_max, m
+    # F_max = k_spr * delta_max, N: the initial compression is clipped as a force, so any
+    # measured force up to F_max is represented (a 0.05 m bound at this k_spr was 11.3 N,
+    # below F_safe); it only guards against single-taxel spikes and must exceed F_safe
+    f_max: float = 100.0
+    # x1000 (App. E, "Weights and implementation"): a step whose rollout leaves the hard joint
+    # limits or is predicted in self-collision has its c_lim / c_coll term multiplied by this
+    # factor instead of being rejected; 1 disables it
+    infeasible_factor: float = 1000.0
+    # c_coll above which a step counts as a self-collision: the shipped hinge is
+    # relu(0.02 m - d_hat), so 0.02 means a predicted signed distance d_hat < 0
+    coll_infeasible: float = 0.02
     gamma: float = 0.98  # discount over the horizon
+
+    def __post_init__(self) -> None:
+        if not self.f_max > self.f_safe:
+            raise ValueError(
+                f"f_max ({self.f_max} N) must exceed f_safe ({self.f_safe} N): measured forces "
+                "above F_safe would otherwise be modelled as safe"
+            )
+        if self.infeasible_factor < 1:
+            raise ValueError(f"infeasible_factor must be >= 1, got {self.infeasible_factor}")
 
 
 class KinematicCost:
     """``w_kin c_kin + w_safety c_active`` per rollout step, (N, H).
+
+    Infeasible steps (paper App. E): where a rolled-out configuration is outside the hard
+    joint limits ``[q_min, q_max]``, that step's ``c_lim`` is multiplied by
+    ``cfg.infeasible_factor`` (1000); where the self-collision cost exceeds
+    ``cfg.coll_infeasible`` (predicted contact between links), its ``c_coll`` is. The soft
+    terms alone are too small (a joint at its hard limit costs ``lambda_lim Dq^2`` = 12-18) to
+    change the ranking against the tracking terms; the factor makes an infeasible sample
+    lose its weight without rejecting it.
 
     Args:
         robot: provides joint limits.
@@ -150,12 +185,21 @@ class KinematicCost:
         wk = c.w_kin  # folded into the scalar weights of the c_kin terms
         q = rollout.get(R_Q)
         centre, half = (t.to(q) for t in self._band)
-        out = {"lim": (wk * c.w_lim) * _soft_band_cost(q, centre, half)}
+        c_lim = _soft_band_cost(q, centre, half)  # (N, H) rad^2
+        if c.infeasible_factor != 1:
+            lo, hi = self.robot.q_min.to(q), self.robot.q_max.to(q)
+            outside = ((q < lo) | (q > hi)).any(-1)  # (N, H): beyond the hard limits
+            c_lim = torch.where(outside, c.infeasible_factor * c_lim, c_lim)
+        out = {"lim": (wk * c.w_lim) * c_lim}
         if self.self_collision is not None and c.w_coll:
-            out["coll"] = (wk * c.w_coll) * self.self_collision(q)
+            c_coll = self.self_collision(q)  # (N, H)
+            if c.infeasible_factor != 1:
+                hit = c_coll > c.coll_infeasible
+                c_coll = torch.where(hit, c.infeasible_factor * c_coll, c_coll)
+            out["coll"] = (wk * c.w_coll) * c_coll
         goal_pos = state.get(keys.GOAL_POS, None)
         if goal_pos is not None:
-            gr = _goal_rotation(state.get(keys.GOAL_QUAT), q)
+            gr = goal_rotation(state.get(keys.GOAL_QUAT), q)
             c_pos, c_rot = ee_pose_cost(
                 rollout.get(R_EE_POS),
                 rollout.get(R_EE_ROT),
@@ -173,7 +217,7 @@ class KinematicCost:
             if f0 is None or f0.shape[0] != jn.shape[-2]:
                 f = state.get(keys.TACTILE).to(q)
                 f0 = f[f > c.f_min]
-            forces = spring_forces(jn, rollout.get(R_DQ), f0.to(q), c.k_spr, c.delta_max)
+            forces = spring_forces(jn, rollout.get(R_DQ), f0.to(q), c.k_spr, c.f_max)
             out["active"] = c.w_safety * hinge_sq(forces, c.f_safe)
         return out
 
@@ -182,15 +226,17 @@ class KinematicCost:
         return torch.stack(list(terms.values())).sum(0)
 
 
-def _goal_rotation(quat: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    """Goal rotation (3, 3) from a (4,) quaternion, built on the host (a 20-op tensor
-    program for nine numbers otherwise); batched quaternions use :func:`_quat_to_matrix`.
+def goal_rotation(quat: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """Goal rotation (3, 3) from a (4,) quaternion (w, x, y, z), in ``like``'s dtype/device.
+
+    A single quaternion is turned into a matrix on the host (a 20-op tensor program for nine
+    numbers otherwise); batched quaternions (..., 4) use :func:`quat_to_matrix`.
 
     The quaternion is normalised first, so the goal is an exact rotation, which
     :func:`ee_pose_cost` relies on (a float32 quaternion is unit only to about 1e-7).
     """
     if quat.ndim != 1:
-        return _quat_to_matrix(torch.nn.functional.normalize(quat.to(like), dim=-1))
+        return quat_to_matrix(torch.nn.functional.normalize(quat.to(like), dim=-1))
     w, x, y, z = quat.tolist()
     norm = math.sqrt(w * w + x * x + y * y + z * z)  # a unit quaternion: an exact rotation
     if not norm > 1e-12:
@@ -204,7 +250,7 @@ def _goal_rotation(quat: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return torch.tensor(rows, dtype=like.dtype, device=like.device)
 
 
-def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
+def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
     w, x, y, z = q.unbind(-1)
     rows = [

@@ -8,10 +8,13 @@ between them), so each control step encodes only the newest observation (:meth:`
 
 Two-fidelity planning (paper Appendix D2): the draft predictor rolls out all N particles;
 the planner computes their costs, then :meth:`HybridRollout.rescore` re-rolls the top-M
-(lowest draft cost) with the full predictor and replaces their costs. A safeguard compares
-the draft's one-step prediction of the executed action with the next encoded observation;
-when ``||z_draft_{t+1} - z_{t+1}|| / ||z_{t+1}|| > tau_draft`` the full model scores every
-particle for the next ``T_full`` steps (relative, because the latent scale is learned).
+(lowest draft cost) with the full predictor and replaces their costs, shifted by the mean
+full - draft offset of the re-scored set so that both fidelities share one scale inside the
+softmax. A safeguard compares the draft's one-step prediction of the action actually
+executed (after the MPPI update and the safety projection) with the next encoded
+observation; when ``||z_draft_{t+1} - z_{t+1}|| / ||z_{t+1}|| > tau_draft`` the full model
+scores every particle for the next ``T_full`` steps (relative, because the latent scale is
+learned).
 
 Variants: ``use_kinematics=False`` is TACTIC-L (latent only: joint quantities come from the
 joint-state decoder, there is no end-effector tracking term); ``use_latent=False`` is F_k
@@ -102,7 +105,7 @@ class HybridRollout:
         self.a_hist: list[torch.Tensor] = []  # up to L-1 executed actions (7,)
         self.z_goal: torch.Tensor | None = None
         self.full_steps_left = 0
-        self._draft_next: torch.Tensor | None = None
+        self._draft_next: torch.Tensor | None = None  # (d_z,) pending draft prediction
         self.fallbacks = 0  # times the draft safeguard triggered in this episode
         self.last_draft_error = float("nan")
         self.timings: dict[str, float] = {}  # ms of the last observe / rollout / rescore
@@ -114,12 +117,25 @@ class HybridRollout:
 
     @torch.no_grad()
     def observe(self, obs: TensorDictBase, last_action: torch.Tensor | None = None) -> None:
-        """Push the newest observation (and the action that led to it) into the context."""
+        """Push the newest observation (and the action that led to it) into the context.
+
+        With a draft model and ``last_action`` (n,) rad/s, the action executed since the
+        previous observation, the draft safeguard first compares the draft's one-step
+        prediction for that action with the new latent.
+        """
         t0 = time.perf_counter()
         z = self.world.encode(obs.unsqueeze(0))[0].to(self.robot.q_min)
         self.timings["encode_ms"] = (time.perf_counter() - t0) * 1e3
+        if self.draft is not None and last_action is not None and self.z_hist:
+            # the draft's prediction for the executed action from the context it was planned
+            # in: the planner's mean before its update (particle 0) is not what ran, and the
+            # update and the safety projection can move the executed action far from it
+            z_ctx, a_ctx = self._context()
+            a = last_action.to(z_ctx).reshape(1, 1, -1)
+            self._draft_next = self.draft.rollout(z_ctx, a, a_ctx)[0, 0].to(z)
         if self._draft_next is not None:
             err = float((self._draft_next - z).norm() / z.norm().clamp(min=1e-9))
+            self._draft_next = None  # one prediction, one comparison
             self.last_draft_error = err
             if err > self.cfg.tau_draft:
                 if self.full_steps_left == 0:
@@ -168,15 +184,6 @@ class HybridRollout:
             decode_ms=(time.perf_counter() - t1) * 1e3 - self._kin_ms,
             full_model_all=float(not self.using_draft),
         )
-        if self.draft is not None:
-            # the draft's one-step prediction for the first action of the executed mean is
-            # checked against the next observation; MPPI's particle 0 is the mean
-            z1 = (
-                z_hat[0, 0]
-                if self.using_draft
-                else self.draft.rollout(z_ctx, actions[:1].to(z_ctx), a_ctx)[0, 0].to(actions)
-            )
-            self._draft_next = z1
         return out
 
     def _assemble(self, state, actions, z_hat) -> TensorDictBase:
@@ -213,12 +220,25 @@ class HybridRollout:
     def rescore(self, state, actions, rollout, J, total_cost) -> torch.Tensor:
         """Two-fidelity: re-roll the top-M draft candidates with the full model.
 
+        The full model's costs are not on the draft's scale: the distilled draft is biased
+        (its latents, hence c_goal, c_pred and the value term, sit systematically apart;
+        measured, the full costs were lower by a median 58 % of the batch's cost range), and
+        raw full costs in one softmax with draft costs gave the M re-scored particles all
+        the weight (ESS 7.8 against 23.9 without a latent model). The re-scored costs are
+        therefore shifted by the mean offset ``mean_top(J_full - J_draft)`` measured on the
+        re-scored set itself. A softmax is invariant to one constant added to every cost, so
+        this equals adding the offset to all N particles, i.e. assuming the offset seen on
+        the top-M holds for the rest: the full model re-ranks the top-M among themselves,
+        and their common shift against the other particles is the draft's. When
+        ``J_full = J_draft + const`` the weights are exactly those of the draft alone.
+
         Args:
             actions: (N, H, n) candidates; rollout: their (draft) rollout; J: (N,) costs.
             total_cost: ``fn(rollout TensorDict) -> (N',)`` the planner's total cost.
 
         Returns:
-            (N,) costs with the top-M replaced by their full-model costs.
+            (N,) costs with the top-M replaced by their offset-corrected full-model costs;
+            ``timings["rescore_offset"]`` holds the offset removed.
         """
         if not self.using_draft:
             self.timings["rescore_ms"] = 0.0
@@ -229,9 +249,12 @@ class HybridRollout:
         z_ctx, a_ctx = self._context()
         z_full = self.world.rollout(z_ctx, actions[top].to(z_ctx), a_ctx).to(actions)
         sub = self._assemble(state, actions[top], z_full)
+        j_full = total_cost(sub)  # (M,)
+        offset = (j_full - J[top]).mean()
         J = J.clone()
-        J[top] = total_cost(sub)
+        J[top] = j_full - offset
         self.timings["rescore_ms"] = (time.perf_counter() - t0) * 1e3
+        self.timings["rescore_offset"] = float(offset)
         return J
 
 
@@ -264,12 +287,15 @@ class HybridCost:
             out["pred"] = c.w_safety * predicted_force_cost(
                 self.robot,
                 rollout.get(R_CONTACT_P),
-                rollout.get(R_Q_DEC),
-                rollout.get(R_Q),
+                rollout.get(R_Q),  # F_k's joints (decoded ones for TACTIC-L)
                 rollout.get(R_DQ),
                 c.k_spr,
                 c.f_safe,
                 self.cfg.contact_prob,
+                q0=state.get(keys.Q),
+                f0=state.get(keys.TACTILE),
+                f_min=c.f_min,
+                f_max=c.f_max,
             )
         if R_Z_GOAL in rollout.keys():
             # mean over latent dimensions: the scale of ||z - z_g||^2 grows with d_z
@@ -291,51 +317,102 @@ def contact_onsets(prob: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
 
 
 def predicted_force_cost(
-    robot, prob, q_decoded, q_kin, dq, k_spr: float, f_safe: float, threshold: float = 0.5
+    robot,
+    prob: torch.Tensor,
+    q_roll: torch.Tensor,
+    dq: torch.Tensor,
+    k_spr: float,
+    f_safe: float,
+    threshold: float = 0.5,
+    q0: torch.Tensor | None = None,
+    f0: torch.Tensor | None = None,
+    f_min: float = 2.0,
+    f_max: float = 100.0,
 ) -> torch.Tensor:
-    """c_pred (N, H): decoded contact onset + spring model after onset, hinge^2 over F_safe.
+    """c_pred (N, H): spring forces from each taxel's measured or predicted contact state.
 
-    For each taxel the onset step tau_k is the first with decoded probability above
-    ``threshold``; the decoded configuration at onset fixes the contact normal (the
-    negated outward pad normal there); after onset the compression accumulates along it,
-    ``delta <- max(0, delta - Jn dq)`` with Jn at the rolled-out configurations; force
-    ``k_spr delta``; ``[f - F_safe]_+^2`` averaged over all taxels.
+    Appendix E: the onset of each taxel's contact fixes a reference configuration, after
+    which the spring model ``delta <- max(0, delta - Jn dq)``, ``F = k_spr delta`` converts
+    compression along the contact normal into force; ``[F - F_safe]_+^2`` is averaged over
+    all N_s taxels. The state at the onset initialises the spring:
+
+    - a taxel measured in contact at time t (``f0 > f_min``) has its onset at t, reference
+      ``q0`` and initial compression ``clip(f0, 0, F_max) / k_spr``, as for c_active (a
+      contact already at 30 N is 30 N, not 0 N, at the start of the horizon);
+    - any other taxel's onset is the first step with decoded probability above
+      ``threshold``; its reference is the rolled-out configuration there (F_k's joints, exact
+      for the candidate actions, where the joint-state decoder is off by ~0.2 rad; TACTIC-L
+      passes decoded joints as its rollout) and its initial compression ``f_min / k_spr``,
+      the least force the decoded contact label (force > f_min) stands for.
+
+    Starting every contact at zero compression at its onset needed 6.6 cm of penetration
+    within the 0.2 s horizon to reach 15 N, so the term was almost never non-zero. A taxel
+    measured in contact also enters c_active (its mean over the active set); here it counts
+    with weight 1/N_s, the paper's sum ``c_active + c_pred``.
 
     Args:
-        prob: (N, H, N_s) decoded contact probabilities. q_decoded: (N, H, n).
-        q_kin: (N, H, n) rolled-out joints (F_k, or decoded for TACTIC-L). dq: (N, H, n).
+        prob: (N, H, N_s) decoded contact probabilities of z_hat_{t+1..t+H}.
+        q_roll: (N, H, n) rolled-out joints q_hat_{t+1..t+H}, rad (the Jacobians' too).
+        dq: (N, H, n) joint increments q_hat_{t+i+1} - q_hat_{t+i}, rad.
+        k_spr: N/m. f_safe: N. threshold: decoded probability of contact.
+        q0: (n,) measured joints at t; f0: (N_s,) measured forces at t, N (both or neither).
+        f_min: contact threshold, N. f_max: largest measured force represented, N.
+
+    Returns:
+        (N, H) cost, N^2.
     """
     N, H, K = prob.shape
-    onset = contact_onsets(prob, threshold)  # (N, K)
-    if bool((onset >= H).all()):
+    onset = contact_onsets(prob, threshold) + 1  # (N, K) in steps of q_full below
+    delta0 = prob.new_full((N, K), f_min / k_spr)  # (N, K) m
+    if f0 is not None:
+        measured = f0.to(prob) > f_min  # (K,)
+        onset = torch.where(measured, 0, onset)
+        delta0 = torch.where(measured, f0.to(prob).clamp(max=f_max) / k_spr, delta0)
+    if bool((onset > H).all()):  # no contact measured or predicted
         return prob.new_zeros(N, H)
-    ref = q_decoded.gather(1, onset.clamp(max=H - 1)[..., None].expand(N, K, q_decoded.shape[-1]))
+    # q_full[:, j] is the configuration j steps after t: q_t (measured), then the rollout
+    q_first = q_roll[:, :1] - dq[:, :1] if q0 is None else q0.to(q_roll).expand(N, 1, -1)
+    q_full = torch.cat([q_first, q_roll], dim=1)  # (N, H + 1, n)
+    n = q_full.shape[-1]
+    ref = q_full.gather(1, onset.clamp(max=H)[..., None].expand(N, K, n))  # (N, K, n)
     _, n_out = robot.taxel_poses(ref)  # (N, K, K, 3): every taxel at every taxel's onset q
     normals = -torch.diagonal(n_out, dim1=1, dim2=2).transpose(1, 2)  # (N, K, 3)
     idx = torch.arange(K, device=prob.device)
-    _, _, jn = robot.planning_kinematics(q_kin, idx, normals[:, None])  # (N, H, K, n)
-    dx = (jn * dq[..., None, :]).sum(-1)  # (N, H, K)
-    steps = torch.arange(H, device=prob.device)[None, :, None]
-    after = steps > onset[:, None, :]  # compression accumulates after onset
-    delta = prob.new_zeros(N, K)
+    _, _, jn = robot.planning_kinematics(q_roll, idx, normals[:, None])  # (N, H, K, n)
+    dx = (jn * dq[..., None, :]).sum(-1)  # (N, H, K) normal motion of step i, m
+    delta = delta0
     forces = []
-    for i in range(H):
-        delta = torch.where(after[:, i], (delta - dx[:, i]).clamp(min=0), delta)
-        forces.append(k_spr * delta)
+    for i in range(H):  # step i moves q_full[:, i] -> q_full[:, i + 1]
+        started = onset <= i  # (N, K): compression accumulates from the onset on
+        delta = torch.where(started, (delta - dx[:, i]).clamp(min=0), delta)
+        forces.append(torch.where(started, k_spr * delta, 0.0))
     return hinge_sq(torch.stack(forces, 1), f_safe)
 
 
 def value_terminal(value_model, lambda_v: float = 0.1):
-    """MPPI terminal term ``-lambda_V V(z_hat_{t+H}, z_g)`` over a hybrid rollout, (N,)."""
+    """MPPI terminal term ``-lambda_V V(z_hat_{t+H}, z_g)`` over a hybrid rollout, (N,).
 
-    @torch.no_grad()
+    The rollout-level form of :func:`tactic.models.value.value_terminal_cost` (which holds
+    the term itself): it reads the last predicted latent and the goal latent of the rollout
+    and moves them to the value model's device.
+
+    Args:
+        value_model: a trained :class:`~tactic.models.value.GoalConditionedIQL`.
+        lambda_v: lambda_V, the term's weight.
+
+    Returns:
+        ``terminal(rollout (N, H), state) -> (N,)`` for :class:`~tactic.planners.mppi.MPPI`.
+    """
+    from tactic.models.value import value_terminal_cost
+
+    cost = value_terminal_cost(value_model, lambda_v)
+
     def terminal(rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
         if R_Z_GOAL not in rollout.keys():
             raise KeyError("the value term needs a goal latent: call HybridRollout.set_goal")
-        z_end = rollout.get(R_LATENT)[:, -1]
+        z_end = rollout.get(R_LATENT)[:, -1]  # (N, d_z)
         z_goal = rollout.get(R_Z_GOAL)[:, -1]
-        return -lambda_v * value_model.value(
-            z_end.to(value_model.device), z_goal.to(value_model.device)
-        ).to(z_end)
+        device = value_model.device
+        return cost(z_end.to(device), z_goal.to(device)).to(z_end)
 
     return terminal

@@ -9,7 +9,8 @@ One planning step, all batched over the N particles and H horizon steps:
 3. candidate actions ``u = clip(mu + delta, -qd_max, qd_max)``; special particles: row 0 is
    the mean itself, row 1 the previous step's best sequence shifted by one step;
 4. one rollout-model call, per-step costs (N, H), discounted sum ``J`` (N,) plus an optional
-   terminal term; a model with ``rescore`` (two-fidelity) then re-scores its top-M;
+   terminal term and the cross-replan smoothing term on the first action; a latent model
+   (``rescore``, two-fidelity) then re-scores its top-M;
 5. weights ``softmax(-(J - min J) / beta)``; mean and covariance moved toward the weighted
    sample moments with their own step sizes; covariance floor ``kappa``;
 6. return the first action of the updated mean; the mean is shifted by one step for the
@@ -21,7 +22,6 @@ functions (:func:`mppi_weights`, :func:`update_mean`, :func:`update_covariance`)
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -31,9 +31,12 @@ import torch
 from tensordict import TensorDictBase
 
 from tactic import keys
+from tactic.bench.timing import timed
 from tactic.planners.costs import discounted_sum
+from tactic.planners.interfaces import RolloutModel, is_latent
+from tactic.planners.rollout import R_QD
 from tactic.planners.sampling import HaltonSplineNoise, NoiseConfig
-from tactic.planners.shaping import SafetyQP, ShapingConfig, _host64, _shaping_matrix_host
+from tactic.planners.shaping import SafetyQP, ShapingConfig, host64, shaping_matrix_host
 
 
 @dataclass
@@ -54,6 +57,10 @@ class MPPIConfig:
     n_execute: int = 1  # m: actions executed before replanning
     special_particles: bool = True  # keep the mean and the shifted previous best
     project_executed: bool = True  # the executed action also satisfies the safety QP
+    # lambda_acc, (rad/s^2)^-2: cross-replan smoothing, ``lambda_acc ||(u_0 - u_prev) / dt||^2``
+    # on each particle's first action against the previous executed one (not in the paper;
+    # nothing else ties consecutive plans together); 0 disables it
+    w_smooth: float = 0.3
     seed: int = 0  # Halton scrambling
     fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
@@ -119,7 +126,10 @@ class MPPI:
 
     Args:
         robot: kinematics (joint-velocity limits, contact normal Jacobians).
-        model: a rollout model, ``model.rollout(state, actions) -> TensorDict (N, H)``.
+        model: a :class:`~tactic.planners.interfaces.RolloutModel`, ``model.rollout(state,
+            actions (N, H, n)) -> TensorDict (N, H)``; a
+            :class:`~tactic.planners.interfaces.LatentRolloutModel` also re-scores its
+            candidates (``rescore``, two-fidelity planning).
         cost: ``cost(rollout, state) -> (N, H)`` per-step costs.
         cfg: hyper-parameters.
         terminal: optional ``terminal(rollout, state) -> (N,)`` cost added to ``J`` (e.g.
@@ -127,15 +137,21 @@ class MPPI:
 
     Examples:
         >>> from tactic.robots import load_robot
-        >>> from tactic.planners import KinematicRollout, KinematicCost, MPPI
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tactic import keys
+        >>> from tactic.planners import MPPI, KinematicCost, KinematicRollout
         >>> robot = load_robot("kinova3").float()
         >>> mppi = MPPI(robot, KinematicRollout(robot), KinematicCost(robot))
+        >>> state = TensorDict({keys.Q: torch.zeros(7), keys.TACTILE: torch.zeros(22)}, [])
+        >>> mppi.step(state).shape  # the first action, (n_execute, n) rad/s
+        torch.Size([1, 7])
     """
 
     def __init__(
         self,
         robot,
-        model,
+        model: RolloutModel,
         cost: Callable[[TensorDictBase, TensorDictBase], torch.Tensor],
         cfg: MPPIConfig | None = None,
         terminal: Callable[[TensorDictBase, TensorDictBase], torch.Tensor] | None = None,
@@ -163,6 +179,7 @@ class MPPI:
         self.mu = like.new_zeros(c.horizon, self.robot.n_dof)  # (H, n) rad/s
         self.cov = torch.eye(self.robot.n_dof, dtype=like.dtype, device=like.device) * c.init_std**2
         self.best: torch.Tensor | None = None  # (H, n)
+        self.u_prev: torch.Tensor | None = None  # (n,) last executed action, rad/s
         self._qp: SafetyQP | None = None  # safety QP of the last sample's violating contacts
         self.noise.reset()
 
@@ -193,13 +210,13 @@ class MPPI:
         """
         c, sh = self.cfg, self.cfg.shaping
         try:
-            L = np.linalg.cholesky(_host64(self.cov))
+            L = np.linalg.cholesky(host64(self.cov))
         except np.linalg.LinAlgError as err:
             msg = f"MPPI covariance is not positive definite: {self.cov}"
             raise torch.linalg.LinAlgError(msg) from err
         info: dict = {}
         if sh.use_shaping and contacts is not None:
-            L = _shaping_matrix_host(contacts.jn, contacts.forces, sh) @ L
+            L = shaping_matrix_host(contacts.jn, contacts.forces, sh) @ L
             info["n_active"] = len(contacts.idx)
         elif sh.use_shaping:
             # no contact: G_force = 0, G_null = I, so S = sigma_null_eff I
@@ -237,7 +254,7 @@ class MPPI:
 
     def _prepare(self, state: TensorDictBase) -> tuple[TensorDictBase, _Contacts | None]:
         q, forces = state.get(keys.Q), state.get(keys.TACTILE)
-        qn, fn = _host64(q), _host64(forces)
+        qn, fn = host64(q), host64(forces)
         if not (np.isfinite(qn).all() and np.isfinite(fn).all()):
             _validate("q", q)
             _validate("forces", forces)
@@ -245,8 +262,8 @@ class MPPI:
         if idx is not None:  # prepared already
             idx = idx.cpu().numpy()
             f = state.get(keys.PLAN_CONTACT_FORCE, None)
-            f = fn[idx] if f is None else _host64(f)
-            return state, _Contacts(idx, f, _host64(state.get(keys.PLAN_CONTACT_JN)))
+            f = fn[idx] if f is None else host64(f)
+            return state, _Contacts(idx, f, host64(state.get(keys.PLAN_CONTACT_JN)))
         active = np.flatnonzero(fn > self.cfg.shaping.f_min)
         if active.size == 0:
             return state, None
@@ -260,11 +277,35 @@ class MPPI:
         return out, _Contacts(active, fn[active], jn)
 
     def total_cost(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
-        """Discounted per-step cost plus the terminal term, (N,)."""
+        """Discounted per-step cost, the terminal term and the smoothing term, (N,)."""
         J = discounted_sum(self.cost(rollout, state), self.cfg.gamma)
         if self.terminal is not None:
             J = J + self.terminal(rollout, state)
+        if self.cfg.w_smooth:
+            J = J + self.smoothing_cost(rollout.get(R_QD)[:, 0], state)
         return J
+
+    def smoothing_cost(self, u0: torch.Tensor, state: TensorDictBase) -> torch.Tensor:
+        """Cross-replan smoothing ``lambda_acc ||(u_0 - u_prev) / dt||^2``, (N,).
+
+        Each plan is built from noise around a warm-started mean, and nothing in the
+        per-step costs sees the action executed before it, so the executed command jumped
+        between replans (jerk 54 rad/s^3 on the Maze against 5.4 for a P-controller). The
+        term charges the acceleration from the previous executed action ``u_prev`` (the
+        measured joint velocity ``state[keys.QD]`` before the first step) to each
+        particle's first action.
+
+        Args:
+            u0: (N, n) first actions, rad/s.
+
+        Returns:
+            (N,) cost; (rad/s^2)^2 times ``w_smooth``.
+        """
+        prev = self.u_prev if self.u_prev is not None else state.get(keys.QD, None)
+        if prev is None:  # a state without velocities: the arm is taken to be at rest
+            prev = torch.zeros_like(u0[0])
+        acc = (u0 - prev.to(u0)) / self.cfg.dt  # (N, n) rad/s^2
+        return self.cfg.w_smooth * acc.square().sum(-1)
 
     def plan(self, state: TensorDictBase) -> torch.Tensor:
         """One MPPI iteration from ``state``; returns the (H, n) updated mean sequence.
@@ -279,47 +320,38 @@ class MPPI:
             return self._plan(state)
 
     def _plan(self, state: TensorDictBase) -> torch.Tensor:
-        c = self.cfg
-        t0 = time.perf_counter()
+        c, stats = self.cfg, {}
         qp_before = self._qp
-        state, contacts = self._prepare(state)
-        u, info = self._sample(state, contacts)
-        t1 = time.perf_counter()
-        rollout = self.model.rollout(state, u)
-        t2 = time.perf_counter()
-        J = self.total_cost(rollout, state)
-        rescore = getattr(self.model, "rescore", None)  # two-fidelity models re-score top-M
-        if rescore is not None:
-            J = rescore(state, u, rollout, J, lambda r: self.total_cost(r, state))
-        t3 = time.perf_counter()
-        w = mppi_weights(J, c.temperature, c.normalize_costs)
-        mu = update_mean(self.mu, u, w, c.step_size_mean)
-        # acceleration perturbations of the particles around the old mean
-        d = u - self.mu
-        eta = torch.diff(d, dim=1, prepend=torch.zeros_like(d[:, :1])) / c.dt
-        cov = update_covariance(self.cov, eta, w, c.step_size_cov, c.kappa, c.full_covariance)
-        best = torch.argmin(J)
-        # one host sync for the finiteness check and the statistics; the state is only
-        # updated once the costs are known to be finite
-        n_bad, j_min, j_mean, w_sq = torch.stack(
-            [(~torch.isfinite(J)).sum().to(J), J.min(), J.mean(), w.square().sum()]
-        ).tolist()
-        if n_bad:
-            self._qp = qp_before  # leave the planner as it was
-            raise FloatingPointError(f"{int(n_bad)} rollouts have non-finite cost; check the model")
-        with torch.inference_mode(False):  # ordinary tensors outlive the iteration
-            self.mu, self.cov, self.best = mu.clone(), cov.clone(), u[best].clone()
-        t4 = time.perf_counter()
-        self.stats = {
-            "sample_ms": (t1 - t0) * 1e3,
-            "rollout_ms": (t2 - t1) * 1e3,
-            "cost_ms": (t3 - t2) * 1e3,
-            "update_ms": (t4 - t3) * 1e3,
-            "cost_min": j_min,
-            "cost_mean": j_mean,
-            "ess": 1.0 / w_sq,
-            **info,
-        }
+        with timed(stats, "sample"):
+            state, contacts = self._prepare(state)
+            u, info = self._sample(state, contacts)
+        with timed(stats, "rollout"):
+            rollout = self.model.rollout(state, u)
+        with timed(stats, "cost"):
+            J = self.total_cost(rollout, state)
+            if is_latent(self.model):  # e.g. two-fidelity: the top-M again
+                J = self.model.rescore(state, u, rollout, J, lambda r: self.total_cost(r, state))
+        with timed(stats, "update"):
+            w = mppi_weights(J, c.temperature, c.normalize_costs)
+            mu = update_mean(self.mu, u, w, c.step_size_mean)
+            # acceleration perturbations of the particles around the old mean
+            d = u - self.mu
+            eta = torch.diff(d, dim=1, prepend=torch.zeros_like(d[:, :1])) / c.dt
+            cov = update_covariance(self.cov, eta, w, c.step_size_cov, c.kappa, c.full_covariance)
+            best = torch.argmin(J)
+            # one host sync for the finiteness check and the statistics; the state is only
+            # updated once the costs are known to be finite
+            n_bad, j_min, j_mean, w_sq = torch.stack(
+                [(~torch.isfinite(J)).sum().to(J), J.min(), J.mean(), w.square().sum()]
+            ).tolist()
+            if n_bad:
+                self._qp = qp_before  # leave the planner as it was
+                raise FloatingPointError(
+                    f"{int(n_bad)} rollouts have non-finite cost; check the model"
+                )
+            with torch.inference_mode(False):  # ordinary tensors outlive the iteration
+                self.mu, self.cov, self.best = mu.clone(), cov.clone(), u[best].clone()
+        self.stats = {**stats, "cost_min": j_min, "cost_mean": j_mean, "ess": 1.0 / w_sq, **info}
         return self.mu
 
     def _clip(self, u: torch.Tensor) -> torch.Tensor:
@@ -349,4 +381,6 @@ class MPPI:
         if self.cfg.project_executed and self._qp is not None:
             actions, _ = self._project(actions)
         self.shift(m)
+        with torch.inference_mode(False):
+            self.u_prev = actions[-1].clone()
         return actions

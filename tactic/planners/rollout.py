@@ -3,7 +3,8 @@
 A rollout model predicts, in one batched call, what a batch of candidate joint-velocity
 sequences would do. The planner only sees this interface, so the analytical kinematics
 (``KinematicRollout``, the paper's F_k), the learned latent model and the hybrid of both
-are interchangeable, and a user's own world model plugs in by implementing ``rollout``:
+are interchangeable, and a user's own world model plugs in by implementing ``rollout``
+(the :class:`~tactic.planners.interfaces.RolloutModel` Protocol):
 
     class MyWorldModel:
         def rollout(self, state: TensorDictBase, actions: Tensor) -> TensorDictBase:
@@ -22,24 +23,17 @@ Keys written by :class:`KinematicRollout` (batch (N, H)):
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
-
 import torch
 from tensordict import TensorDict, TensorDictBase
 
 from tactic import keys
+from tactic.planners.interfaces import RolloutModel  # noqa: F401  (its old import path)
 from tactic.robots import Robot
 
 # rollout entries (flat keys of the rollout TensorDict)
 R_Q, R_QD, R_DQ = "q", "qd", "dq"
 R_EE_POS, R_EE_ROT = "ee_pos", "ee_rot"
 R_CONTACT_JN = "contact_jn"
-
-
-@runtime_checkable
-class RolloutModel(Protocol):
-    def rollout(self, state: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
-        """Predict a batch of action sequences (N, H, n) from ``state``; batch (N, H)."""
 
 
 class KinematicRollout:

@@ -8,7 +8,9 @@ Implements Sec. "Contact-Aware Action Sampling" and Appendix C of the paper:
 3. shaping ``S = sigma_force_eff G_force + sigma_null_eff G_null`` applied to every perturbation;
 4. for contacts with ``f_k >= F_safe``: per rollout and step,
    ``argmin_y ||y - d||^2  s.t.  J_viol (mu + y) >= 0``  (rows oriented so ``Jn u > 0`` separates),
-   solved by enumerating all ``2^K`` active sets for every sample at once (two GEMMs).
+   solved by enumerating all ``2^K`` active sets for every sample at once (two GEMMs), or for
+   more than ``qp_max_enum`` distinct rows by a batched dual active set (NNLS on the
+   multipliers); both decide in float64 and round once to the samples' dtype.
 
 The functions are pure and follow their inputs' device and dtype. ``contact_projectors``,
 ``shaping_matrix`` and ``apply_shaping`` batch over leading dimensions. ``step_shaping_matrix``
@@ -27,7 +29,6 @@ Examples:
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -41,18 +42,24 @@ __all__ = [
     "ShapedPerturbations",
     "ShapingConfig",
     "apply_shaping",
+    "cone_rows",
     "contact_projectors",
     "force_weights",
+    "host64",
     "safety_projection",
     "shape_perturbations",
     "shaping_matrix",
+    "shaping_matrix_host",
     "step_shaping_matrix",
     "subset_masks",
 ]
 
-logger = logging.getLogger(__name__)
-
 _QP_CHUNK = 1 << 22  # max elements of a (samples, subsets, n + K) block in the enumeration
+_QP_TOL = 1e-12  # relative feasibility tolerance of the float64 active-set tests (unit rows)
+_CERT_TOL = 1e-9  # relative tolerance of the dual solver's optimality check
+_RANK_RTOL = 100 * float(np.finfo(np.float64).eps)  # singular values counted as zero
+_ROW_MERGE = 1e-12  # unit rows closer than this (max-norm) are one constraint
+_TINY = float(np.finfo(np.float64).tiny)
 
 
 @dataclass
@@ -73,7 +80,7 @@ class ShapingConfig:
     f_min: float = 2.0  # f_min, Newtons, active-contact threshold (f > f_min)
     f_sat: float = 10.0  # F_sat, Newtons, force at which a contact weight saturates (chosen)
     f_safe: float = 15.0  # F_safe, Newtons, contacts at or above it enter the QP (chosen)
-    qp_max_enum: int = 8  # largest |C_viol| solved by 2^K enumeration; above: cvxpy QP
+    qp_max_enum: int = 8  # largest |C_viol| solved by 2^K enumeration; above: dual active set
     use_shaping: bool = True  # contact-conditioned shaping (False with use_qp=False: NoCaSa)
     use_qp: bool = True  # safety projection (False: "contact-aware" without QP ablation)
 
@@ -193,17 +200,33 @@ def step_shaping_matrix(Jn: Tensor, forces: Tensor, cfg: ShapingConfig) -> Tenso
     Returns:
         S: (n, n) in ``Jn``'s dtype and device.
     """
-    S = _shaping_matrix_host(_host64(Jn), _host64(forces), cfg)
+    S = shaping_matrix_host(host64(Jn), host64(forces), cfg)
     return torch.from_numpy(S).to(Jn)
 
 
-def _host64(t: Tensor) -> np.ndarray:
-    """A float64 NumPy copy of a (small) tensor on any device."""
+def host64(t: Tensor) -> np.ndarray:
+    """A float64 NumPy copy of a (small) tensor on any device (one device-to-host copy).
+
+    The per-step contact algebra (shaping matrix, QP set-up, covariance factor) works on
+    K x n matrices, where float64 NumPy on the host beats a batched tensor program.
+
+    Examples:
+        >>> host64(torch.tensor([1.5, 2.0]))
+        array([1.5, 2. ])
+    """
     return t.detach().cpu().numpy().astype(np.float64)
 
 
-def _shaping_matrix_host(jn: np.ndarray, f: np.ndarray, cfg: ShapingConfig) -> np.ndarray:
-    """:func:`step_shaping_matrix` on float64 NumPy arrays: (K_all, n), (K_all,) -> (n, n)."""
+def shaping_matrix_host(jn: np.ndarray, f: np.ndarray, cfg: ShapingConfig) -> np.ndarray:
+    """:func:`step_shaping_matrix` on float64 NumPy arrays.
+
+    Args:
+        jn: (K_all, n) normal Jacobian rows. f: (K_all,) taxel forces in Newtons.
+        cfg: shaping hyper-parameters (``f_min``, ``f_sat``, ``eps`` and the sigmas).
+
+    Returns:
+        S: (n, n) float64.
+    """
     if not cfg.eps > 0:
         raise ValueError(f"eps must be positive, got {cfg.eps}")
     if not cfg.f_sat > 0:
@@ -254,6 +277,36 @@ def subset_masks(k: int, device: torch.device | str | None = None) -> Tensor:
     return (s >> torch.arange(k, device=device)) & 1 == 1
 
 
+def cone_rows(A: np.ndarray) -> np.ndarray:
+    """The rows of the cone ``{u : A u >= 0}`` in a canonical form: unit norm, no zero or
+    duplicate rows.
+
+    The cone is unchanged by positive row scaling, so unit rows describe it exactly and let
+    one tolerance fit every row (a row of norm 1e-5 next to one of norm 1 is a constraint like
+    any other, not rounding noise). Zero rows hold for every ``u`` and are dropped. A unit row
+    within 1e-12 (max-norm) of an earlier one is merged into it: moving one unit row by
+    ``delta`` moves the projection of ``x`` by at most about ``delta |x|``.
+
+    Args:
+        A: (K, n) constraint rows, any scale.
+
+    Returns:
+        (K', n) float64 unit rows, ``K' <= K``, in their original order.
+
+    Examples:
+        >>> cone_rows(np.array([[2.0, 0.0], [0.0, 0.0], [1e-5, 0.0], [0.0, -3.0]]))
+        array([[ 1.,  0.],
+               [ 0., -1.]])
+    """
+    a = np.asarray(A, dtype=np.float64)
+    peak = np.abs(a).max(-1, initial=0.0)  # (K,); dividing by it first avoids underflow
+    a = a[peak > 0] / peak[peak > 0, None]
+    unit = a / np.sqrt((a * a).sum(-1, keepdims=True))
+    close = np.abs(unit[:, None, :] - unit[None, :, :]).max(-1) <= _ROW_MERGE  # (K', K')
+    duplicate = np.tril(close, -1).any(-1)  # same as an earlier row
+    return unit[~duplicate]
+
+
 _SUBSETS: dict[int, np.ndarray] = {}
 
 
@@ -270,13 +323,12 @@ def _rowspace_bases(A: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]
     For subset ``s`` the equality-constrained least squares
     ``argmin_z ||z - x||^2 s.t. A_s z = 0`` is ``z = x - Q_s x`` with the projector
     ``Q_s = A_s^+ A_s = A_s^T (A_s A_s^T)^+ A_s = V_s^T V_s``. ``V_s`` comes from an SVD of the
-    rows themselves, in float64, so duplicate, collinear or zero rows give an exact projector
-    (singular values below ``rtol * sigma_max`` count as zero) and never NaN; since
-    ``||Q_s|| <= 1`` the candidates stay well conditioned in any dtype. The set-up is a
-    handful of tiny float64 arrays, so it runs in NumPy (on the host for any device).
+    rows themselves, in float64, so collinear rows give an exact projector (singular values
+    below ``rtol * sigma_max`` count as zero) and never NaN. The SVD is backward stable, so
+    the rows of ``A_s`` lie within rounding of ``row(V_s)`` however thin the wedge they span.
 
     Args:
-        A: (K, n) float64 constraint rows.
+        A: (K, n) float64 unit constraint rows.
 
     Returns:
         V: (S, r, n) per subset, its basis vectors in the first rows and zero rows after
@@ -289,9 +341,9 @@ def _rowspace_bases(A: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]
 
 
 class _EnumerationOps(NamedTuple):
-    """Precomputed operators of the 2^K active-set enumeration for fixed rows ``A``."""
+    """Precomputed float64 operators of the 2^K active-set enumeration for fixed rows ``A``."""
 
-    stacked: Tensor  # (n, K * S + R): [unit-row values A_unit (I - Q_s) x, k-major | V x]
+    stacked: Tensor  # (n, K * S + R): [unit-row values A (I - Q_s) x, k-major | V x]
     neg_basis: Tensor  # (R, n): -V, maps the winner's coordinates to its correction
     segments: Tensor  # (R, S): sums squared coordinates per subset, ||Q_s x||^2 = ||V_s x||^2
     members: Tensor  # (S, R): segments^T, row s selects the coordinates of subset s
@@ -299,14 +351,13 @@ class _EnumerationOps(NamedTuple):
     k: int
 
 
-def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOps:
-    """The operators for float64 rows ``a`` (K, n), in ``like``'s dtype and device."""
+def _enumeration_ops(a: np.ndarray, device: torch.device) -> _EnumerationOps:
+    """The float64 operators for unit rows ``a`` (K, n) on ``device``."""
     k, n = a.shape
     n_sub = 1 << k
-    vs, keep = _rowspace_bases(a, rtol)  # (S, r, n), (S, r)
+    vs, keep = _rowspace_bases(a, _RANK_RTOL)  # (S, r, n), (S, r)
     q = vs.transpose(0, 2, 1) @ vs  # (S, n, n) Q_s = V_s^T V_s
-    a_unit = a / np.maximum(np.sqrt((a * a).sum(-1, keepdims=True)), np.finfo(np.float64).tiny)
-    cons = a_unit - a_unit @ q  # (S, K, n)
+    cons = a - a @ q  # (S, K, n)
     V = vs[keep]  # (R, n)
     owner = np.nonzero(keep)[0]  # (R,) subset of each basis vector
     r, sk = len(owner), k * n_sub
@@ -320,7 +371,7 @@ def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOp
     members = np.zeros((n_sub, r))
     members[owner, np.arange(r)] = 1.0
     host[n * (sk + r) + r * n :] = members.reshape(-1)
-    dev = torch.from_numpy(host).to(like)
+    dev = torch.from_numpy(host).to(device)
     a0, a1 = n * (sk + r), n * (sk + r) + r * n
     members_t = dev[a1:].view(n_sub, r)
     return _EnumerationOps(
@@ -331,7 +382,7 @@ def _enumeration_ops(a: np.ndarray, rtol: float, like: Tensor) -> _EnumerationOp
 def _enumerate_chunk(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor, Tensor]:
     S, sk = e.n_sub, e.n_sub * e.k
     out = x @ e.stacked  # (m, K S + R): all candidates' constraint values and coordinates
-    values = out[:, :S]  # (m, S) worst normalised row over the K constraints
+    values = out[:, :S]  # (m, S) worst row over the K constraints
     for k in range(1, e.k):  # K - 1 elementwise minima over contiguous (m, S) slabs
         values = torch.minimum(values, out[:, k * S : (k + 1) * S])
     coords = out[:, sk:]  # (m, R)
@@ -344,17 +395,22 @@ def _enumerate_chunk(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor,
 
 
 def _project_enumerate(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tensor, Tensor]:
-    """Best feasible active set per sample: x (M, n) -> (correction z - x (M, n), violated
-    (M,) bool).
+    """Best feasible active set per sample: float64 x (M, n) -> (correction z - x (M, n),
+    violated (M,) bool).
 
     Candidate ``s`` is ``z_s = x - Q_s x`` with objective ``||Q_s x||^2 = ||V_s x||^2`` and
-    constraint values ``A z_s = A (I - Q_s) x`` (rows scaled to unit norm so one tolerance
-    ``rel |x|`` per sample fits every row); infeasible candidates are masked and the
-    cheapest one wins. The empty set (candidate ``x`` itself, objective 0) wins for every
-    sample that satisfies the constraints, and its correction is exactly zero, so no sample
-    needs to be singled out. All values and coordinates come from one GEMM against the
-    stacked operators; the winner's correction ``-V_s^T (V_s x)`` from a second one after
-    masking the other subsets' coordinates. Chunks of samples bound the memory.
+    constraint values ``A z_s = A (I - Q_s) x`` (unit rows, so one tolerance ``rel |x|`` per
+    sample fits every row); infeasible candidates are masked and the cheapest one wins. The
+    empty set (candidate ``x`` itself, objective 0) wins for every sample that satisfies the
+    constraints, and its correction is exactly zero, so no sample needs to be singled out.
+    All values and coordinates come from one GEMM against the stacked operators; the
+    winner's correction ``-V_s^T (V_s x)`` from a second one after masking the other subsets'
+    coordinates. Chunks of samples bound the memory.
+
+    The tests run in float64 whatever the caller's dtype: a candidate that violates a row
+    by ``tol |x|`` can lie ``tol |x| / sin(theta)`` from the minimiser when two rows meet at
+    a small angle ``theta``, so a float32 tolerance (1e-4) picked wrong active sets on real
+    taxel rows, 0.1-0.9 ``|x|`` away from the minimiser.
     """
     chunk = max(1, _QP_CHUNK // (e.n_sub * (x.shape[-1] + e.k)))
     if x.shape[0] <= chunk:
@@ -363,54 +419,170 @@ def _project_enumerate(x: Tensor, e: _EnumerationOps, rel: float) -> tuple[Tenso
     return torch.cat([c for c, _ in parts]), torch.cat([v for _, v in parts])
 
 
-def _project_cvxpy(x: Tensor, A: Tensor) -> Tensor:
-    """General-QP fallback: project rows of x (M, n) onto {z : A z >= 0}; returns z - x (M, n).
+class _DualActiveSet:
+    """Batched Lawson-Hanson active set on the dual of the projection onto ``{z : A z >= 0}``.
 
-    One problem holds all M samples (they are separable, so this equals M small QPs).
-    Rare (only for more than ``max_enum`` high-force contacts) and runs on the CPU.
+    By Moreau's decomposition the projection of ``x`` is ``z = x + A^T lam`` with
+    ``lam = argmin_{lam >= 0} ||x + A^T lam||``, a nonnegative least-squares problem in the
+    K multipliers; its passive set never holds more than ``rank(A) <= n`` rows, so it serves
+    any K, where the 2^K enumeration cannot. Every sample runs its own active set, all at
+    once: each iteration adds each sample's most violated row, or steps back to the
+    boundary and drops the rows whose multiplier reached zero (Lawson and Hanson, 1974,
+    ch. 23). On a passive set ``P`` the least-squares solution is ``lam_P = -A_P^{+T} x``
+    and ``z = x - Q_P x`` (the projector is applied directly, so ``A z`` carries no
+    rounding from large multipliers and rows dependent on ``P`` are never added). The
+    samples share few passive sets, so these operators (float64 SVDs, stable for nearly
+    parallel rows) are computed once per set on the host and cached for the instance.
+
+    Args:
+        a: (K, n) float64 unit rows, ``K <= 62`` (a passive set is an int64 bit mask).
+        device: where the samples live.
     """
-    try:
-        import cvxpy as cp
-    except ImportError as err:  # pragma: no cover - cvxpy is a dependency
-        raise ImportError("the safety QP fallback needs cvxpy: pip install cvxpy") from err
-    solvers = cp.installed_solvers()
-    if "CLARABEL" in solvers:
-        solver, opts = "CLARABEL", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
-    elif "OSQP" in solvers:
-        solver, opts = "OSQP", {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True}
-    else:
-        raise ImportError(f"the safety QP fallback needs CLARABEL or OSQP; cvxpy has {solvers}")
-    xn = x.detach().cpu().double().numpy()
-    an = A.detach().cpu().double().numpy()
-    e = cp.Variable(xn.shape)  # correction z - x
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(e)), [(xn + e) @ an.T >= 0])
-    try:
-        prob.solve(solver=solver, **opts)
-    except cp.error.SolverError:
-        # tight tolerances can stall on badly scaled instances; the solver defaults still give
-        # a feasible projection, which the controller needs more than the last digits
-        logger.warning("safety QP: %s failed at tight tolerances, retrying with defaults", solver)
-        prob.solve(solver=solver)
-    if prob.status not in ("optimal", "optimal_inaccurate") or e.value is None:
-        raise RuntimeError(f"safety QP fallback ({solver}) failed with status {prob.status}")
-    return torch.as_tensor(e.value, dtype=x.dtype, device=x.device)
+
+    def __init__(self, a: np.ndarray, device: torch.device) -> None:
+        k, n = a.shape
+        if k > 62:
+            raise ValueError(f"the safety QP supports at most 62 distinct constraint rows, got {k}")
+        self.host = a
+        self.rows = torch.from_numpy(a).to(device)  # (K, n)
+        self.bits = 1 << torch.arange(k, device=device)  # (K,) int64
+        self._keys: dict[int, int] = {}
+        self._ops = self.rows.new_zeros(0, n, k + n)  # (C, n, K + n): x @ op = [lam | z]
+
+    def _operators(self, masks: Tensor) -> Tensor:
+        """(m, n, K + n) operators ``[-A_P^{+T} | I - Q_P]`` for (m,) passive-set bit masks."""
+        uniq, inverse = torch.unique(masks, return_inverse=True)
+        keys = uniq.tolist()
+        new = [b for b in keys if b not in self._keys]
+        if new:
+            k, n = self.host.shape
+            member = (np.array(new)[:, None] >> np.arange(k)) & 1  # (U, K)
+            at = self.host.T[None] * member[:, None, :]  # (U, n, K), other rows zeroed
+            u, sv, vh = np.linalg.svd(at, full_matrices=False)  # at = u diag(sv) vh
+            inv = np.where(sv > _RANK_RTOL * sv[:, :1], 1.0 / np.maximum(sv, _TINY), 0.0)
+            ops = np.empty((len(new), n, k + n))
+            ops[:, :, :k] = -(u * inv[:, None, :]) @ vh  # (-at^+)^T
+            basis = u * (inv > 0)[:, None, :]  # (U, n, r) orthonormal basis of row(A_P)
+            ops[:, :, k:] = np.eye(n) - basis @ basis.transpose(0, 2, 1)
+            base = len(self._keys)
+            self._keys.update((b, base + i) for i, b in enumerate(new))
+            self._ops = torch.cat([self._ops, torch.from_numpy(ops).to(self._ops)])
+        index = torch.tensor([self._keys[b] for b in keys], device=masks.device)
+        return self._ops[index[inverse]]
+
+    def solve(self, x: Tensor, tol: float, max_iter: int) -> tuple[Tensor, Tensor]:
+        """Projections ``z`` (M, n) and multipliers ``lam`` (M, K) >= 0 of float64 ``x`` (M, n).
+
+        A sample stops once no row outside its passive set is violated by more than
+        ``tol |x|``. Raises ``RuntimeError`` if some sample needs more than ``max_iter``
+        iterations.
+        """
+        a = self.rows
+        m, k = x.shape[0], a.shape[0]
+        out_z, out_lam = x.clone(), x.new_zeros(m, k)
+        z, lam = x, out_lam.clone()
+        passive = torch.zeros(m, k, dtype=torch.bool, device=x.device)
+        add = torch.ones(m, dtype=torch.bool, device=x.device)  # (z, lam) solve passive set
+        rows = torch.arange(m, device=x.device)  # original index of each working sample
+        slack = x.norm(dim=-1).mul_(-tol)  # (m,)
+        for _ in range(max_iter):
+            w = torch.where(passive | ~add[:, None], math.inf, z @ a.mT)  # (m, K) free rows
+            w_min, j = w.min(-1)
+            done = add & (w_min >= slack)
+            if bool(done.any()):
+                out_z[rows[done]], out_lam[rows[done]] = z[done], lam[done]
+                keep = ~done
+                x, z, lam, passive, add, rows, slack, j = (
+                    t[keep] for t in (x, z, lam, passive, add, rows, slack, j)
+                )
+                if rows.numel() == 0:
+                    return out_z, out_lam
+            passive = passive | ((self.bits == self.bits[j, None]) & add[:, None])
+            sol = (x[:, None, :] @ self._operators((passive * self.bits).sum(-1)))[:, 0]
+            s = sol[:, :k].masked_fill_(~passive, 0.0)  # the SVD leaves rounding elsewhere
+            ok = (s > 0).logical_or_(~passive).all(-1)  # (m,) s is dual feasible: accept
+            shrink = passive & (s <= 0)
+            ratio = torch.where(shrink, lam / (lam - s).clamp_min(_TINY), math.inf)
+            alpha = ratio.amin(-1, keepdim=True)  # (m, 1) step to the first zero multiplier
+            drop = shrink & (ratio <= alpha) & ~ok[:, None]
+            lam = torch.where(ok[:, None], s, (lam + alpha * (s - lam)).masked_fill_(drop, 0.0))
+            z = torch.where(ok[:, None], sol[:, k:], z)
+            passive = passive & ~drop
+            add = ok
+        raise RuntimeError(
+            f"safety QP: the dual active set did not converge in {max_iter} iterations for "
+            f"{rows.numel()} of {m} samples (K = {k} rows)"
+        )
+
+
+def _project_dual(
+    x: Tensor, solver: _DualActiveSet, tol: float, max_iter: int
+) -> tuple[Tensor, Tensor]:
+    """:class:`_DualActiveSet` projection: float64 x (M, n) -> (correction z - x (M, n),
+    violated (M,) bool).
+
+    Only samples violating a row by more than ``tol |x|`` are solved (one gather). Every
+    solution is then checked against the optimality conditions of the QP itself, in
+    float64, each relative to its scale: primal feasibility ``A z >= 0``, stationarity
+    ``z - x = A^T lam``, complementary slackness ``lam_k a_k z = 0`` (``lam >= 0`` holds
+    by construction), each to 1e-9. A failed check raises ``RuntimeError`` instead of
+    returning an inexact projection.
+    """
+    a = solver.rows
+    w = x @ a.mT  # (M, K)
+    violated = (w < 0).any(-1)
+    corr = torch.zeros_like(x)
+    work = torch.nonzero(w.amin(-1) < x.norm(dim=-1).mul_(-tol)).squeeze(-1)
+    if work.numel() == 0:
+        return corr, violated
+    xs = x[work]
+    z, lam = solver.solve(xs, tol, max_iter)  # (m, n), (m, K)
+    w = z @ a.mT
+    size = xs.norm(dim=-1)  # (m,)
+    big = size + lam.sum(-1)  # scale of the rounding in A^T lam
+    residual = torch.stack(
+        [
+            (-w.amin(-1)).clamp_min(0.0) / size,  # primal feasibility
+            (z - xs - lam @ a).norm(dim=-1) / big,  # stationarity
+            (lam * w.abs()).sum(-1) / (size * big),  # complementary slackness
+        ]
+    )  # (3, m)
+    worst = float(residual.max())
+    if worst > _CERT_TOL:
+        n_bad = int((residual > _CERT_TOL).any(0).sum())
+        raise RuntimeError(
+            f"safety QP: the dual active-set solution of {n_bad} sample(s) fails the "
+            f"optimality check (K = {a.shape[0]} rows, worst relative residual {worst:.1e})"
+        )
+    corr[work] = z - xs
+    return corr, violated
 
 
 class SafetyQP:
     """The safety projection for one set of constraint rows, reusable within a control step.
 
     ``SafetyQP(A)(d, mu)`` solves, per sample, ``argmin_y ||y - d||^2  s.t.  A (mu + y) >= 0``
-    (see :func:`safety_projection`). The ``2^K`` active-set operators (one batched SVD over
-    the subsets, in float64 NumPy) are built on the first call and kept; every call then
-    costs two GEMMs over all samples plus elementwise work, with no gather of the
-    violating samples (their host sync and copies cost more than the arithmetic they save),
-    so the planner projects its particles and its executed action with one set-up.
+    (see :func:`safety_projection`). The rows are brought to unit norm and duplicates merged
+    (:func:`cone_rows`; the cone does not change). The solver's decisions and corrections
+    are computed in float64 whatever the samples' dtype, and each result is rounded once to
+    it, so a float32 answer is the exact minimiser to float32 rounding. With at most
+    ``max_enum`` distinct rows all ``2^K`` active sets are tested at once: their operators
+    (one batched SVD over the subsets, float64 NumPy) are built on the first call and kept,
+    and every call then costs two GEMMs over all samples plus elementwise work, with no
+    gather of the violating samples (their host sync and copies cost more than the
+    arithmetic they save). With more rows a batched dual active set runs on the violating
+    samples (:class:`_DualActiveSet`), its answers checked against the QP's optimality
+    conditions. The planner projects its particles and its executed action with one set-up.
 
     Args:
         A: (K, n) constraint rows ``J_viol``, oriented so ``A u > 0`` is separation.
-        max_enum: largest K solved by enumeration; above, a cvxpy QP.
-        tol: relative feasibility tolerance, default ``1000 eps_dtype``.
+        max_enum: largest number of distinct rows solved by enumeration; above, the dual
+            active set (at most 62 distinct rows).
+        tol: relative feasibility tolerance of the active-set tests, ``a_k z >= -tol |x|``
+            for unit rows ``a_k``; default 1e-12.
         check: raise on NaN / inf rows.
+        host_rows: optional float64 copy of ``A``, saves one device-to-host copy.
+        max_iter: iteration cap of the dual active set, default ``10 K + 20``.
     """
 
     def __init__(
@@ -421,14 +593,24 @@ class SafetyQP:
         tol: float | None = None,
         check: bool = True,
         host_rows: np.ndarray | None = None,
+        max_iter: int | None = None,
     ) -> None:
         if check:
             _check_finite(J_viol=A)
         if A.ndim != 2:
             raise ValueError(f"A must be (K, n), got {tuple(A.shape)}")
-        self.A, self.max_enum, self.tol = A, max_enum, tol
-        self._host = host_rows  # optional float64 copy of A, saves one device-to-host copy
-        self._ops: _EnumerationOps | None = None
+        self.A, self.max_enum, self.max_iter = A, max_enum, max_iter
+        self.tol = tol if tol is not None else _QP_TOL
+        self._host = host_rows
+        self._rows: np.ndarray | None = None  # (K', n) unit rows, from cone_rows
+        self._solver: _EnumerationOps | _DualActiveSet | None = None
+
+    @property
+    def rows(self) -> np.ndarray:
+        """(K', n) float64 unit rows of the cone, as the solver uses them."""
+        if self._rows is None:
+            self._rows = cone_rows(self._host if self._host is not None else host64(self.A))
+        return self._rows
 
     def __call__(self, d: Tensor, mu: Tensor, check: bool = True) -> tuple[Tensor, Tensor]:
         """Projected perturbations ``y`` (..., n) of ``d`` around ``mu`` and the (...) bool
@@ -438,9 +620,10 @@ class SafetyQP:
         self._check_width(d)
         if self.A.shape[0] == 0:
             return d, torch.zeros(d.shape[:-1], dtype=torch.bool, device=d.device)
-        x = (mu.to(d) + d).expand(d.shape)
+        d64 = d.to(torch.float64)
+        x = (mu.to(d64) + d64).expand(d.shape)
         corr, modified = self._correction(x)
-        return d + corr, modified  # a satisfied sample's correction is exactly zero
+        return (d64 + corr).to(d.dtype), modified  # a satisfied sample's correction is zero
 
     def project(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Project points ``x`` (..., n) themselves onto ``{z : A z >= 0}``: ``(z, modified)``.
@@ -450,30 +633,32 @@ class SafetyQP:
         self._check_width(x)
         if self.A.shape[0] == 0:
             return x, torch.zeros(x.shape[:-1], dtype=torch.bool, device=x.device)
-        corr, modified = self._correction(x)
-        return x + corr, modified
+        x64 = x.to(torch.float64)
+        corr, modified = self._correction(x64)
+        return (x64 + corr).to(x.dtype), modified
 
     def _check_width(self, d: Tensor) -> None:
         if self.A.shape[-1] != d.shape[-1]:
             raise ValueError(f"A must be (K, {d.shape[-1]}), got {tuple(self.A.shape)}")
 
     def _correction(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """``z - x`` (..., n) for points ``x`` and the (...) mask of violating ones."""
+        """``z - x`` (..., n) for float64 points ``x`` and the (...) mask of violating ones."""
         xf = x.reshape(-1, x.shape[-1])  # (M, n)
-        eps = torch.finfo(x.dtype).eps
-        rel = self.tol if self.tol is not None else 1000 * eps
-        if self.A.shape[0] > self.max_enum:
-            A = self.A.to(x)
-            modified = (xf @ A.mT < 0).any(-1)  # (M,)
-            corr = torch.zeros_like(xf)
-            if bool(modified.any()):  # only violating samples go to the solver
-                corr[modified] = _project_cvxpy(xf[modified], A)
+        a = self.rows
+        k = a.shape[0]
+        if k == 0:  # only zero rows: every point satisfies them
+            corr, modified = torch.zeros_like(xf), xf.new_zeros(xf.shape[0], dtype=torch.bool)
+        elif k > self.max_enum:
+            solver = self._solver
+            if not isinstance(solver, _DualActiveSet) or solver.rows.device != x.device:
+                solver = self._solver = _DualActiveSet(a, x.device)
+            max_iter = self.max_iter if self.max_iter is not None else 10 * k + 20
+            corr, modified = _project_dual(xf, solver, self.tol, max_iter)
         else:
-            ops = self._ops
-            if ops is None or ops.stacked.dtype != x.dtype or ops.stacked.device != x.device:
-                host = self._host if self._host is not None else _host64(self.A)
-                self._ops = _enumeration_ops(host, 100 * eps, x)
-            corr, modified = _project_enumerate(xf, self._ops, rel)
+            ops = self._solver
+            if not isinstance(ops, _EnumerationOps) or ops.stacked.device != x.device:
+                ops = self._solver = _enumeration_ops(a, x.device)
+            corr, modified = _project_enumerate(xf, ops, self.tol)
         return corr.view(x.shape), modified.view(x.shape[:-1])
 
 
@@ -488,21 +673,25 @@ def safety_projection(
     """Project perturbations onto the safety cone, per sample:
     ``argmin_y ||y - d||^2  s.t.  A (mu + y) >= 0``.
 
-    For ``K <= max_enum`` constraints all ``2^K`` active sets are solved in closed form (the
-    projection of ``x = mu + d`` onto ``null(A_s)``) for every sample at once; the feasible
-    candidate with the lowest objective is the exact QP solution. Samples that already satisfy
-    every constraint are returned unchanged (bit for bit). ``K == 0`` returns ``d``. For
-    ``K > max_enum`` (2^K candidates would dominate the cost) the violating samples go to one
-    cvxpy QP (CLARABEL, else OSQP) on the CPU. To project several batches against the same
-    rows, build one :class:`SafetyQP` and call it.
+    The rows are scaled to unit norm first (the cone is invariant to it), zero rows dropped
+    and duplicates merged. For ``K <= max_enum`` distinct rows all ``2^K`` active sets are
+    solved in closed form (the projection of ``x = mu + d`` onto ``null(A_s)``) for every
+    sample at once; the feasible candidate with the lowest objective is the exact QP
+    solution. Above, a batched dual active set (Lawson-Hanson NNLS on the multipliers)
+    solves the violating samples and its answers are checked against the QP's optimality
+    conditions (``RuntimeError`` if one fails). Both decide and compute in float64 and round
+    once to ``d``'s dtype, so the answer is the exact minimiser to that dtype's rounding.
+    Samples that already satisfy every constraint are returned unchanged (bit for bit).
+    ``K == 0`` returns ``d``. To project several batches against the same rows, build one
+    :class:`SafetyQP` and call it.
 
     Args:
         d: (..., n) perturbations, e.g. (N, H, n).
         mu: nominal mean broadcastable to ``d``, e.g. (H, n).
         A: (K, n) constraint rows ``J_viol``, oriented so ``A u > 0`` is separation.
-        max_enum: largest K solved by enumeration.
-        tol: relative feasibility tolerance of the candidates, ``a_k z >= -tol |a_k| |x|``;
-            default ``1000 eps_dtype`` (2.2e-13 in float64, 1.2e-4 in float32).
+        max_enum: largest number of distinct rows solved by enumeration.
+        tol: relative feasibility tolerance of the active-set tests,
+            ``a_k z >= -tol |x|`` for unit rows ``a_k``; default 1e-12.
 
     Returns:
         y: (..., n) projected perturbations, same dtype/device as ``d``.

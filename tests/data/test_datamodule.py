@@ -8,7 +8,7 @@ from tactic import keys
 from tactic.data import EPISODE, STEP, EpisodeDataModule, WindowDataset, WindowSampler
 from tactic.data.datamodule import split_episodes, window_starts
 from tactic.data.storage import EpisodeStore
-from tactic.data.testing import make_synthetic_dataset
+from tactic.testing.data import make_synthetic_dataset
 
 
 def test_window_starts_respect_episode_boundaries():

@@ -6,7 +6,7 @@ import torch
 from tactic import keys
 from tactic.data.schema import STAT_KEYS
 from tactic.data.stats import contact_segments, fit_k_spr, normalization_stats
-from tactic.data.testing import synthetic_episode
+from tactic.testing.data import synthetic_episode
 
 
 def test_normalization_stats_match_numpy():
@@ -27,7 +27,7 @@ def test_normalization_stats_match_numpy():
 
 def test_constant_dimensions_get_the_std_floor():
     e = synthetic_episode(5, image_size=None)
-    e.set(keys.TACTILE, torch.zeros(5, keys.N_TAXELS))
+    e.set(keys.TACTILE, torch.zeros_like(e.get(keys.TACTILE)))
     stats = normalization_stats([e], min_std=1e-3)
     assert np.allclose(stats["tactile"]["std"], 1e-3)
 
@@ -52,7 +52,7 @@ def test_k_spr_recovers_a_known_spring(robot):
     steps = -0.002 * jn / jn.norm() + 1e-4 * torch.randn(T, 7, generator=g, dtype=torch.float64)
     q = (q0 + torch.cumsum(steps, 0)).numpy()
     delta = compression_from_trajectory(q, 0, robot=robot, taxel=taxel)
-    force = np.zeros((T, keys.N_TAXELS))
+    force = np.zeros((T, robot.n_taxels))
     force[:, taxel] = 3.0 + k_true * delta
     td = synthetic_episode(T, image_size=None)
     td.set(keys.Q, torch.as_tensor(q, dtype=torch.float32))

@@ -35,8 +35,9 @@ def test_specs(env, blind_env):
     prox = td.get(keys.PROXIMITY)
     assert prox.min() >= 0 and prox.max() <= 1
     assert (prox[seg != keys.ROBOT] == 0).all() or td.get(keys.TACTILE).max() > 2
-    assert td.get(keys.TACTILE).shape == (22,)
+    assert td.get(keys.TACTILE).shape == (168,)  # the simulated skin over every link
     assert keys.RGB not in blind_env.reset()
+    assert make("maze-v0", seed=0, images=False).reset().get(keys.TACTILE).shape == (22,)
 
 
 def test_unknown_task():
@@ -86,9 +87,9 @@ def test_goal_is_reachable_and_consistent(blind_env):
     p, _ = blind_env.robot.ee_pose(td.get(keys.GOAL_Q).double())
     assert torch.allclose(p.float(), td.get(keys.GOAL_POS), atol=1e-5)
     # the goal configuration is (nearly) collision-free after clearing
-    blind_env._place_poles(blind_env.layout["poles"])
-    blind_env._set_arm(blind_env.goal_q)
-    pens = [pen for _, pen, _ in blind_env._robot_pole_penetrations()]
+    blind_env.place_poles(blind_env.layout["poles"])
+    blind_env.set_arm(blind_env.goal_q)
+    pens = [pen for _, pen, _ in blind_env.robot_pole_penetrations()]
     assert max(pens, default=0.0) <= blind_env.cfg.goal_clearance + 1e-3
 
 
@@ -143,24 +144,51 @@ def test_pushing_into_poles_gives_bounded_forces(blind_env):
     assert peak < 300.0  # N: bounded by the compliant law, never an explosion
 
 
-def test_dynamic_poles_move():
-    e = make("maze-dynamic", seed=2, images=False)
+@pytest.mark.parametrize("name", ["maze-dynamic", "maze-v0-dynamic"])
+def test_dynamic_poles_move(name):
+    e = make(name, seed=2, images=False)
+    v, A = e.cfg.dyn_speed, e.cfg.dyn_amplitude
     td = e.reset()
-    start = e.data.mocap_pos[e.ix.pole_mocap[e._dyn]].copy()
-    for _ in range(40):  # 1 s at 1 cm/s: about 1 cm
+    start = e.data.mocap_pos[e.ix.pole_mocap[e.dynamic_poles]].copy()
+    for _ in range(40):  # 1 s at speed v
         td.set(keys.ACTION, torch.zeros(7))
         td = e.step(td)["next"]
-    moved = np.abs(e.data.mocap_pos[e.ix.pole_mocap[e._dyn]] - start)
-    assert len(e._dyn) == 4
-    # at most 1 cm in 1 s (less where the triangle wave turned around), only along y
-    assert (moved[:, 1] <= 0.0101).all() and moved[:, 1].mean() > 0.005
+    moved = np.abs(e.data.mocap_pos[e.ix.pole_mocap[e.dynamic_poles]] - start)
+    assert len(e.dynamic_poles) == 4
+    # at most v * 1 s (less where the triangle wave turned around), only along y
+    assert (moved[:, 1] <= v + 1e-4).all() and moved[:, 1].mean() > 0.5 * v
     assert np.allclose(moved[:, [0, 2]], 0)
-    home = e._pole_home[e._dyn]
-    for _ in range(200):  # 5 s more: never beyond the 3 cm amplitude
+    home = e.pole_home[e.dynamic_poles]
+    for _ in range(200):  # 5 s more: never beyond the amplitude
         td.set(keys.ACTION, torch.zeros(7))
         td = e.step(td)["next"]
-        off = e.data.mocap_pos[e.ix.pole_mocap[e._dyn]] - home
-        assert (np.abs(off[:, 1]) <= 0.03 + 1e-9).all()
+        off = e.data.mocap_pos[e.ix.pole_mocap[e.dynamic_poles]] - home
+        assert (np.abs(off[:, 1]) <= A + 1e-9).all()
+    e.close()
+
+
+def test_v1_blockers_sit_on_the_straight_path_and_are_stiff():
+    """The redesigned layout: a blocker on the straight joint path, poles of three kinds."""
+    e = make("maze", seed=5, images=False)
+    e.reset()
+    lay, cfg = e.layout, e.cfg
+    assert len(lay["blockers"]) == cfg.n_blockers == 1
+    assert lay["stiffness"][0] in (cfg.k_rigid, cfg.k_stiff)
+    assert set(np.unique(lay["stiffness"])) <= {cfg.k_rigid, cfg.k_stiff, cfg.k_soft}
+    assert e.straight_line_collides()
+    # the compiled hinges carry the layout's stiffness, and the camera sees the kinds
+    k = e.model.jnt_stiffness[e.ix.pole_joints[:, 0]]
+    np.testing.assert_array_equal(k, lay["stiffness"])
+    soft = int(np.flatnonzero(lay["stiffness"] == cfg.k_soft)[0])
+    assert not np.allclose(
+        e.model.geom_rgba[e.ix.pole_geoms[0]], e.model.geom_rgba[e.ix.pole_geoms[soft]]
+    )
+    # start free of contact, goal within the clearance
+    for q, tol in ((lay["q_start"], 0.0), (lay["q_goal"], cfg.goal_clearance + 1e-6)):
+        e.place_poles(lay["poles"])
+        e.set_arm(q)
+        assert all(pen <= tol for _, pen, _ in e.robot_pole_penetrations())
+    assert e.task.max_steps == 2400 and e.task.skin == "sim"
     e.close()
 
 
@@ -181,8 +209,8 @@ def test_start_configuration_is_contact_free(blind_env):
     for seed in range(15):
         blind_env.set_seed(seed)
         blind_env.reset()
-        blind_env._set_arm(blind_env.layout["q_start"])
-        pens = [pen for _, pen, _ in blind_env._robot_pole_penetrations()]
+        blind_env.set_arm(blind_env.layout["q_start"])
+        pens = [pen for _, pen, _ in blind_env.robot_pole_penetrations()]
         assert max(pens, default=-1.0) <= 1e-4, seed
 
 
@@ -198,3 +226,25 @@ def test_two_pass_render_equals_the_public_three_pass_render(env):
     for k in ref:
         np.testing.assert_array_equal(fast[k], ref[k], err_msg=k)
     assert (fast["depth"] > 0).mean() > 0.5 and len(np.unique(fast["segmentation"])) >= 2
+
+
+def test_task_spec_follows_the_config():
+    e = make("maze", seed=0, images=False, f_safe=10.0, max_steps=40)
+    spec = e.task
+    assert (spec.name, spec.robot, spec.n_dof, spec.n_taxels) == ("maze", "kinova3", 7, 168)
+    assert (spec.f_safe, spec.f_min, spec.control_dt, spec.max_steps) == (10.0, 2.0, 0.025, 40)
+    assert spec.goal_keys == (keys.GOAL_POS, keys.GOAL_QUAT, keys.GOAL_Q)
+    for name in ("maze-dynamic", "maze-v0", "maze-v0-dynamic"):
+        assert make(name, seed=0, images=False).task.name == name
+    td = e.reset()
+    td.set(keys.ACTION, torch.zeros(7))
+    e.cfg.f_safe = 0.0  # the flag reads the live config
+    assert e.task.f_safe == 0.0
+    e.close()
+
+
+def test_make_is_strict_about_options():
+    with pytest.raises(TypeError, match="unknown Maze option"):
+        make("maze", f_saf=10.0)
+    with pytest.raises(TypeError, match="unknown Maze option"):
+        make("maze-dynamic", seed=0, bogus=1)

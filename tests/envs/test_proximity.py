@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from tactic.envs import bench_proximity as bench
+from tactic.bench import proximity as bench
 from tactic.envs import proximity as prox
+from tactic.envs.arm import ArmConfig
 from tactic.envs.proximity import (
     GroundTruthSegmenter,
     ProximityConfig,
@@ -327,11 +328,12 @@ def test_radius_for_resolution():
 
 def test_config_defaults_are_paper_values_and_feed_the_mask():
     cfg = ProximityConfig()
-    assert (cfg.d_max, cfg.f_min, cfg.radius_px) == (0.05, 2.0, None)
+    f_min = ArmConfig().f_min  # the mask's taxel threshold is the task's f_min
+    assert (cfg.d_max, f_min, cfg.radius_px) == (0.05, 2.0, None)
     depth, seg, K = scene_plane_and_sphere()
     pts, forces = np.zeros((22, 3)) + [0, 0, 0.6], np.full(22, 3.0)
     np.testing.assert_array_equal(
-        proximity_mask(depth, seg, K, pts, forces, **dataclasses.asdict(cfg)),
+        proximity_mask(depth, seg, K, pts, forces, f_min=f_min, **dataclasses.asdict(cfg)),
         proximity_mask(depth, seg, K, pts, forces),
     )
 

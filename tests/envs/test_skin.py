@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from tactic.envs.scene import SceneConfig, build_spec, index_scene
+from tactic.envs.scene import SceneConfig, build_arm_spec, index_arm
 from tactic.envs.skin import ForceFilter, Skin, SkinConfig
 
 Q_TEST = np.array([0.3, 0.6, 2.8, -1.2, 0.4, -0.7, 1.2])
@@ -12,7 +12,7 @@ Q_TEST = np.array([0.3, 0.6, 2.8, -1.2, 0.4, -0.7, 1.2])
 
 def _press_scene(robot, pad: int, radius: float = 0.008):
     """Scene without gravity, a small free sphere resting on ``pad`` and a touch sensor."""
-    spec = build_spec(robot, SceneConfig())
+    spec = build_arm_spec(robot, SceneConfig())
     spec.option.gravity = [0, 0, 0]
     for name in robot.joint_names:  # an immovable arm: the test is about sensing, not motion
         spec.joint(name).armature = 1e6
@@ -46,7 +46,7 @@ def _press_scene(robot, pad: int, radius: float = 0.008):
     )
     model = spec.compile()
     data = mujoco.MjData(model)
-    ix = index_scene(model, robot, 12)
+    ix = index_arm(model, robot)
     data.qpos[ix.robot_qpos] = Q_TEST
     mujoco.mj_forward(model, data)
     # place the ball on the pad, just touching
@@ -139,3 +139,35 @@ def test_sensor_realism_is_off_by_default_and_configurable(robot):
     raw = [noisy.read(model, data, rng)[8] for _ in range(60)]
     smooth = [filt.read(model, data, rng)[8] for _ in range(60)]
     assert np.std(smooth[20:]) < 0.5 * np.std(raw[20:])
+
+
+def test_attribution_matches_the_pad_frame_rule(robot, scene):
+    """Skin.attribute against the rule written out with dot products on t1, t2 and n."""
+    model, data, ix = scene
+    data.qpos[ix.robot_qpos] = Q_TEST
+    mujoco.mj_forward(model, data)
+    cfg = SkinConfig()
+    skin = Skin(model, robot, ix.robot_bodies, cfg)
+    lay = robot.layout
+    t1, t2 = (t.numpy() for t in lay.tangents())
+    nrm, centre = lay.normals.numpy(), lay.positions.numpy()
+    half = np.array(lay.pad_size) / 2 + cfg.tangent_tol
+    rng = np.random.default_rng(0)
+    hits = 0
+    for k in range(lay.n):
+        b = model.body(lay.links[k]).id
+        R, p = data.xmat[b].reshape(3, 3), data.xpos[b]
+        pads = [j for j in range(lay.n) if lay.links[j] == lay.links[k]]
+        for _ in range(20):
+            a = rng.uniform(-0.04, 0.04, 2)
+            local = centre[k] + a[0] * t1[k] + a[1] * t2[k] + rng.uniform(-0.03, 0.02) * nrm[k]
+            best, dist = -1, np.inf
+            for j in pads:
+                v = local - centre[j]
+                u1, u2, un = v @ t1[j], v @ t2[j], v @ nrm[j]
+                inside = abs(u1) <= half[0] and abs(u2) <= half[1]
+                if inside and -cfg.depth_in <= un <= cfg.depth_out and np.hypot(u1, u2) < dist:
+                    best, dist = j, np.hypot(u1, u2)
+            assert skin.attribute(b, p + R @ local, data) == best
+            hits += best >= 0
+    assert 0.2 * 20 * lay.n < hits < 0.9 * 20 * lay.n  # both outcomes are exercised

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from tactic.models.testing import quiet_trainer, tiny_world_model
+from tactic.testing.models import quiet_trainer, tiny_world_model
 
 
 @pytest.fixture(autouse=True)
@@ -17,7 +17,7 @@ def _one_torch_thread():
 
 @pytest.fixture(scope="session")
 def wm_data():
-    from tactic.models.testing import SyntheticWindowDataModule
+    from tactic.testing.models import SyntheticWindowDataModule
 
     return SyntheticWindowDataModule(n_train=8, n_val=4, batch_size=4, image_size=16)
 
@@ -38,6 +38,6 @@ def wm_checkpoint(tmp_path_factory, wm_data):
 def tiny_dinov3(tmp_path_factory):
     """A random tiny DINOv3 ViT in Hugging Face format (the real weights' format)."""
     pytest.importorskip("transformers")
-    from tactic.models.testing import write_tiny_dinov3
+    from tactic.testing.models import write_tiny_dinov3
 
     return write_tiny_dinov3(tmp_path_factory.mktemp("dinov3") / "dinov3-tiny")

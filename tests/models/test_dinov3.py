@@ -9,7 +9,7 @@ import torch
 from tactic import keys
 from tactic.models import WorldModel
 from tactic.models.encoders import DINOV3_HF_ID, DINOv3Backbone
-from tactic.models.testing import quiet_trainer, synthetic_batch
+from tactic.testing.models import quiet_trainer, synthetic_batch
 
 
 def test_missing_transformers_says_what_to_install(monkeypatch, tmp_path):
@@ -52,6 +52,7 @@ def test_world_model_with_dinov3_round_trips_without_the_folder(tiny_dinov3, wm_
         image_size=wm_data.image_size, vision_dim=16, tactile_dim=16, proprio_dim=16,
         pred_dim=32, pred_depth=1, pred_heads=2,
         action_mean=st["action"]["mean"], action_std=st["action"]["std"],
+        n_taxels=wm_data.n_taxels,
     )  # fmt: skip
     assert m.hparams.dinov3_config["hidden_size"] == 32
     frozen = {n for n, p in m.named_parameters() if not p.requires_grad}

@@ -55,6 +55,44 @@ def test_subgoal_switching():
     assert advance_subgoal(torch.tensor([2.0]), sub, 2, 0.1) == 2  # last subgoal stays
 
 
+def test_progress_heads_learn_xi_and_drive_subgoal_switching():
+    """The progress head predicts xi from z (trained with the actor), and its prediction is
+    what switches subgoals at test time."""
+    torch.manual_seed(0)
+    batch = _chain_data()
+    batch["progress"] = batch["z"].abs()  # xi = |z|, distance to the goal at 0
+    m = GoalConditionedIQL(latent_dim=1, hidden=32, dropout=0.0, progress_dim=1, lr=3e-3)
+    opts = m.configure_optimizers()
+    for _ in range(300):
+        out = m.losses(batch)
+        losses = (out["loss_q"], out["loss_v"], out["loss_pi"] + out["loss_progress"])
+        for opt, loss in zip(opts, losses, strict=True):
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    m.eval()
+    with torch.no_grad():
+        xi = m.predict_progress(torch.tensor([[0.8], [-0.05]]))
+    torch.testing.assert_close(xi, torch.tensor([[0.8], [0.05]]), atol=0.1, rtol=0)
+    subgoals = torch.tensor([[0.0], [0.0]])
+    assert advance_subgoal(xi[0], subgoals, 0, 0.1) == 0  # far: stay
+    assert advance_subgoal(xi[1], subgoals, 0, 0.1) == 1  # reached: next subgoal
+    with pytest.raises(ValueError, match="no progress heads"):
+        GoalConditionedIQL(latent_dim=1, hidden=8).predict_progress(torch.zeros(1, 1))
+
+
+def test_shipped_value_checkpoint_predicts_progress():
+    from tactic.checkpoints import resolve_checkpoint
+
+    path = resolve_checkpoint(None, "value", required=False)
+    if path is None:
+        pytest.skip("no shipped value checkpoint")
+    m = GoalConditionedIQL.load(path, latent_dim=384)  # strict state dict: keys unchanged
+    z = torch.randn(4, 384)
+    with torch.no_grad():
+        assert m.predict_progress(z).shape == (4, 5) and m.value(z, z[:1]).shape == (4,)
+
+
 def _chain_data(n=256):
     z = torch.rand(n, 1) * 2 - 1
     step = -0.1 * torch.sign(z)

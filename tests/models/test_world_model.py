@@ -23,8 +23,8 @@ from tactic.models.predictor import (
     frame_causal_mask,
     sliding_window_rollout,
 )
-from tactic.models.testing import quiet_trainer, synthetic_batch, tiny_world_model
 from tactic.models.world_model import slim_checkpoint
+from tactic.testing.models import quiet_trainer, synthetic_batch, tiny_world_model
 
 
 def _randomize(module: torch.nn.Module, seed: int = 0, std: float = 0.2) -> None:
@@ -77,7 +77,7 @@ def test_adaln_zero_init_is_identity():
 
 
 def test_actions_condition_the_predictions():
-    f, enc = _predictor(), ActionEncoder(action_dim=4)
+    f, enc = _predictor(), ActionEncoder(action_dim=4, n_dof=7)
     _randomize(f)
     z = torch.randn(1, 3, 12).expand(2, -1, -1)
     u = torch.randn(1, 10, 7).repeat(2, 1, 1)
@@ -99,7 +99,7 @@ def test_action_encoder_normalises_with_stored_statistics():
     ref = torch.nn.functional.linear((a - 1.0) / 2.0, enc.conv.weight[..., 0], enc.conv.bias)
     torch.testing.assert_close(enc(a), ref)
     with pytest.raises(ValueError, match="7 entries"):
-        ActionEncoder(mean=[0.0] * 6)
+        ActionEncoder(n_dof=7, mean=[0.0] * 6)
 
 
 def test_sliding_window_rollout_matches_a_manual_loop():
@@ -133,12 +133,12 @@ def test_coordconv_makes_taxel_features_position_sensitive():
     f = torch.zeros(2, 22)
     f[0, 6], f[1, 14] = 8.0, 8.0  # the same contact at two places along the arm
     # a plain convolution is translation-equivariant: the feature map just shifts by 8 taxels
-    plain = TaxelEncoder(out_dim=16, coords=False).features(f)
+    plain = TaxelEncoder(out_dim=16, n_taxels=22, coords=False).features(f)
     torch.testing.assert_close(plain[1, :, 9:19], plain[0, :, 1:11])
     # with the taxel index as a channel the same contact gives location-dependent features
-    coord = TaxelEncoder(out_dim=16).features(f)
+    coord = TaxelEncoder(out_dim=16, n_taxels=22).features(f)
     assert (coord[1, :, 9:19] - coord[0, :, 1:11]).abs().max() > 1e-3
-    enc = TaxelEncoder(out_dim=16)
+    enc = TaxelEncoder(out_dim=16, n_taxels=22)
     out = enc(f)
     assert out.shape == (2, 16) and (out[0] - out[1]).abs().max() > 1e-3
     with pytest.raises(ValueError, match="22 taxels"):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from tactic.models.bench import (
+from tactic.bench.world_model import (
     _PredictorOnly,
     bench_encoder,
     bench_rollout,
@@ -12,7 +12,7 @@ from tactic.models.bench import (
     matmul_rate,
 )
 from tactic.models.predictor import DraftPredictor
-from tactic.models.testing import tiny_world_model
+from tactic.testing.models import tiny_world_model
 
 
 def test_flop_count_of_a_linear_layer():

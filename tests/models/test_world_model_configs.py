@@ -21,7 +21,7 @@ MODEL_CLASSES = ("tactic.models.WorldModel", "tactic.models.DraftWorldModel")
 @pytest.fixture(scope="module")
 def episode_dataset(tmp_path_factory):
     """A tiny synthetic dataset on disk in the collected format (16 x 16 images)."""
-    from tactic.data.testing import make_synthetic_dataset
+    from tactic.testing.data import make_synthetic_dataset
 
     return make_synthetic_dataset(tmp_path_factory.mktemp("ds") / "maze", rows=(20, 15, 30, 12))
 
@@ -41,7 +41,7 @@ def test_config_runs_fast_dev_run(name, episode_dataset, wm_checkpoint, tmp_path
     extra = []
     if name == "maze/world_model.yaml":
         pytest.importorskip("transformers")
-        from tactic.models.testing import write_tiny_dinov3
+        from tactic.testing.models import write_tiny_dinov3
 
         extra = ["--model.init_args.backbone_path", str(write_tiny_dinov3(tmp_path / "dino"))]
     if name.startswith("maze/draft"):
@@ -68,6 +68,8 @@ def test_dataset_statistics_are_linked_into_the_model(episode_dataset, tmp_path,
     assert hp.qd_std == pytest.approx(stats["qd"]["std"].tolist())
     assert hp.image_size == (16, 16) and hp.horizon == 5 and hp.context == 3
     assert cli.model.action_encoder.mean.tolist() == pytest.approx(hp.action_mean)
+    # sizes come from the dataset's robot, not from module constants
+    assert hp.n_dof == cli.datamodule.n_dof and hp.n_taxels == cli.datamodule.n_taxels
 
 
 def test_wandb_overlay_parses(episode_dataset, tmp_path, monkeypatch):
@@ -101,7 +103,7 @@ def test_cli_checkpoints_load_safely_and_reproduce(episode_dataset, tmp_path, mo
 
     from tactic import keys
     from tactic.models import DraftWorldModel, WorldModel
-    from tactic.models.testing import synthetic_batch
+    from tactic.testing.models import synthetic_batch
 
     monkeypatch.chdir(tmp_path)
     wm_path = _train_one_epoch("maze/world_model_cpu.yaml", episode_dataset, tmp_path)

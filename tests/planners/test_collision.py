@@ -1,4 +1,5 @@
-"""Tests of the learned self-collision term against MuJoCo's own distance queries."""
+"""Tests of the learned self-collision term (tactic.planners.collision) and of its MuJoCo
+labels and training (tactic.models.self_collision) against MuJoCo's own distance queries."""
 
 from __future__ import annotations
 
@@ -7,28 +8,30 @@ import numpy as np
 import pytest
 import torch
 
+from tactic.checkpoints import resolve_checkpoint
+from tactic.models.self_collision import (
+    collision_model,
+    pair_distances,
+    sample_configurations,
+    save_self_collision,
+    self_collision_labels,
+    support_signed_distance,
+)
 from tactic.planners.collision import (
     CHECKPOINT_VERSION,
     SelfCollisionConfig,
     SelfCollisionNet,
-    collision_model,
-    default_checkpoint,
     load_self_collision,
-    pair_distances,
-    sample_configurations,
-    save_self_collision,
     self_collision_cost,
-    self_collision_labels,
-    support_signed_distance,
 )
+
+SHIPPED_FILE = resolve_checkpoint(None, "self_collision_kinova3", required=False)
 
 # elbow folded to 2.6 rad (limit 2.66) and wrist 2 to 2.2 rad (limit 2.23): the bracelet is
 # pressed into the first half-arm; checked by rendering and with mj_collision (5.7 cm overlap)
 FOLDED = np.array([0.0, 0.0, 0.0, 2.6, 0.0, 2.2, 0.0])
 
-shipped = pytest.mark.skipif(
-    not default_checkpoint().exists(), reason="no shipped self-collision checkpoint"
-)
+shipped = pytest.mark.skipif(SHIPPED_FILE is None, reason="no shipped self-collision checkpoint")
 
 
 @pytest.fixture(scope="module")
@@ -128,6 +131,21 @@ def test_save_load_round_trip_and_checks(tmp_path):
         load_self_collision(path)
     with pytest.raises(FileNotFoundError, match="train_self_collision.py"):
         load_self_collision(tmp_path / "missing.pt")
+    with pytest.raises(IsADirectoryError, match="directory"):
+        load_self_collision(tmp_path)
+    (tmp_path / "empty.pt").write_bytes(b"")
+    with pytest.raises(ValueError, match="empty"):
+        load_self_collision(tmp_path / "empty.pt")
+    with pytest.raises(FileNotFoundError, match="panda"):
+        load_self_collision(robot="panda")  # nothing shipped for it
+
+
+def test_shipped_weights_found_through_the_environment_variable(tmp_path, monkeypatch):
+    net = SelfCollisionNet(SelfCollisionConfig(hidden=8, layers=1)).eval()
+    names = tuple(f"j{i}" for i in range(7))
+    save_self_collision(net, tmp_path / "self_collision_kinova3.pt", "kinova3", names, {}, {})
+    monkeypatch.setenv("TACTIC_CHECKPOINTS", str(tmp_path))
+    assert load_self_collision().config.hidden == 8
 
 
 @shipped
@@ -136,7 +154,7 @@ def test_shipped_checkpoint_contents(net):
     assert info["robot"] == "kinova3" and info["version"] == CHECKPOINT_VERSION
     assert info["features"]["type"] == "sincos"
     assert info["data"]["n_samples"] > 0 and "val" in info["metrics"]
-    assert default_checkpoint().stat().st_size < 1_000_000
+    assert SHIPPED_FILE.stat().st_size < 1_000_000
 
 
 @shipped

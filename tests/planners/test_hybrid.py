@@ -6,12 +6,12 @@ from tensordict import TensorDict
 
 from tactic import keys
 from tactic.models import DraftWorldModel, WorldModel
-from tactic.models.testing import synthetic_batch
 from tactic.models.value import GoalConditionedIQL
-from tactic.planners.costs import KinematicCost
+from tactic.planners.costs import KinematicCost, discounted_sum
 from tactic.planners.hybrid import (
     R_CONTACT_P,
     R_LATENT,
+    R_Q_DEC,
     HybridConfig,
     HybridCost,
     HybridRollout,
@@ -19,8 +19,9 @@ from tactic.planners.hybrid import (
     predicted_force_cost,
     value_terminal,
 )
-from tactic.planners.mppi import MPPI, MPPIConfig
+from tactic.planners.mppi import MPPI, MPPIConfig, mppi_weights
 from tactic.planners.rollout import KinematicRollout
+from tactic.testing.models import synthetic_batch
 
 IMG = 16
 
@@ -35,7 +36,7 @@ def robot32():
 @pytest.fixture(scope="module")
 def models():
     torch.manual_seed(0)
-    hp = dict(WorldModel.TINY, image_size=IMG)
+    hp = dict(WorldModel.TINY, image_size=IMG, n_dof=7, n_taxels=22)
     draft = DraftWorldModel(teacher_hparams=hp, hidden=32).eval()
     with torch.no_grad():  # untrained models start near identity: make them differ
         for p in list(draft.draft.parameters()) + list(draft.full.predictor.parameters()):
@@ -90,7 +91,7 @@ def test_c_pred_zero_without_contact_and_grows_with_compression(robot32):
     q0 = torch.tensor([0.0, 0.6, 3.1, -1.1, 0.0, -1.0, 1.6])
     prob = torch.zeros(N, H, 22)
     zero = predicted_force_cost(
-        robot32, prob, q0.expand(N, H, 7), q0.expand(N, H, 7), torch.zeros(N, H, 7), 226.5, 15.0
+        robot32, prob, q0.expand(N, H, 7), torch.zeros(N, H, 7), 226.5, 15.0
     )
     assert torch.equal(zero, torch.zeros(N, H))
     # taxel 8 in contact from step 0; move it into its contact (against the separation row)
@@ -99,10 +100,56 @@ def test_c_pred_zero_without_contact_and_grows_with_compression(robot32):
     into = -jn / jn.norm() * 0.02  # joint step per control step
     dq = torch.stack([into * 1.0, into * 2.0])[:, None].expand(N, H, 7)  # slow, fast
     q = q0 + torch.cumsum(dq, 1)
-    c = predicted_force_cost(robot32, prob, q, q, dq, 2000.0, 1.0)
+    c = predicted_force_cost(robot32, prob, q, dq, 2000.0, 1.0)
     assert (c[:, 0] == 0).all()  # nothing accumulates at the onset step itself
     assert (c[:, -1] > c[:, 1]).all()  # grows with compression over the horizon
     assert c[1, -1] > c[0, -1]  # and with faster motion into the contact
+
+
+def test_c_pred_reference_is_the_rolled_out_configuration_at_onset(robot32):
+    """A predicted onset takes its normal from the rolled-out joints there (F_k), starts at
+    f_min's compression and accumulates afterwards; checked against a per-step reference."""
+    N, H, k = 3, 8, 8
+    q0 = torch.tensor([0.0, 0.6, 3.1, -1.1, 0.0, -1.0, 1.6])
+    prob = torch.zeros(N, H, 22)
+    prob[:, 2:, k] = 0.9  # decoded contact from step 2 on
+    jn0 = robot32.normal_jacobians(q0, [k])[0, 0]
+    gen = torch.Generator().manual_seed(0)
+    dq = -0.03 * jn0 / jn0.norm() + 0.01 * torch.randn(N, H, 7, generator=gen)
+    q = q0 + torch.cumsum(dq, 1)
+    k_spr, f_safe, f_min = 300.0, 2.5, 2.0
+    c = predicted_force_cost(robot32, prob, q, dq, k_spr, f_safe, f_min=f_min)
+    n_ref = -robot32.taxel_poses(q[:, 2], [k])[1]  # (N, 1, 3) at the onset configuration
+    jn = robot32.normal_jacobians(q, [k], normals=n_ref[:, None].expand(N, H, 1, 3))[..., 0, :]
+    delta, ref = torch.full((N,), f_min / k_spr), torch.zeros(N, H)
+    for i in range(3, H):  # the step from the onset configuration on
+        delta = (delta - (jn[:, i] * dq[:, i]).sum(-1)).clamp(min=0)
+        ref[:, i] = (k_spr * delta - f_safe).clamp(min=0).square() / 22
+    assert bool((ref[:, -1] > 0).all())
+    torch.testing.assert_close(c, ref, rtol=1e-4, atol=1e-6)
+
+
+def test_c_pred_starts_from_the_measured_force_and_ignores_decoded_joints(robot32, models):
+    """A contact measured at 30 N is 30 N at the start of c_pred's horizon (it started from
+    zero compression: holding still against it cost nothing), and the decoded joints
+    (~0.2 rad off) no longer set the normals."""
+    world, draft = models
+    hyb = HybridRollout(robot32, world, None, HybridConfig())
+    hyb.observe(_obs())
+    forces = torch.zeros(22)
+    forces[8] = 30.0
+    state = _state(forces=forces)
+    r = hyb.rollout(state, torch.zeros(4, 8, 7))  # holding still
+    r.set(R_CONTACT_P, torch.zeros(4, 8, 22))  # no predicted onset: only the measured one
+    cost = HybridCost(robot32, KinematicCost(robot32))
+    pred = cost.terms(r, state)["pred"]
+    torch.testing.assert_close(pred, torch.full((4, 8), (30.0 - 15.0) ** 2 / 22))
+    u = 0.3 * torch.randn(4, 8, 7, generator=torch.Generator().manual_seed(1))
+    r = hyb.rollout(state, u)
+    r.set(R_CONTACT_P, (torch.arange(22) % 3 == 0).float().expand(4, 8, 22).clone())
+    before = cost.terms(r, state)["pred"]
+    r.set(R_Q_DEC, r.get(R_Q_DEC) + 0.2)
+    torch.testing.assert_close(cost.terms(r, state)["pred"], before)
 
 
 def test_two_fidelity_rescores_only_top_m(robot32, models):
@@ -115,7 +162,6 @@ def test_two_fidelity_rescores_only_top_m(robot32, models):
     cost = HybridCost(robot32, KinematicCost(robot32), cfg)
     u = torch.randn(20, 8, 7) * 0.3
     r = hyb.rollout(state, u)
-    from tactic.planners.costs import discounted_sum
 
     def total(rr):
         return discounted_sum(cost(rr, state), 0.98)
@@ -128,10 +174,75 @@ def test_two_fidelity_rescores_only_top_m(robot32, models):
     rest = torch.ones(20, dtype=torch.bool)
     rest[top] = False
     assert torch.equal(J2[rest], J[rest])
-    # the re-scored costs are exactly the full model's
+    # the re-scored costs are the full model's, shifted by their mean offset to the draft's
     full = HybridRollout(robot32, world, None, cfg)
     full.z_hist, full.a_hist, full.z_goal = hyb.z_hist, hyb.a_hist, hyb.z_goal
-    assert torch.allclose(J2[top], total(full.rollout(state, u[top])), atol=1e-4)
+    j_full = total(full.rollout(state, u[top]))
+    offset = (j_full - J[top]).mean()
+    assert torch.allclose(J2[top], j_full - offset, atol=1e-4)
+    assert hyb.timings["rescore_offset"] == pytest.approx(float(offset), abs=1e-4)
+
+
+class _DraftPredictingWorld(torch.nn.Module):
+    """The full world model with its predictor replaced by the draft's: full and draft
+    rollouts then give identical latents, so any cost difference is one we add."""
+
+    def __init__(self, world, draft):
+        super().__init__()
+        self.world, self.draft = world, draft
+        self.context, self.latent_dim = world.context, world.latent_dim
+
+    def rollout(self, z_ctx, actions, a_ctx=None):
+        return self.draft.rollout(z_ctx, actions, a_ctx)
+
+    def encode(self, obs):
+        return self.world.encode(obs)
+
+    def decode_contacts(self, z):
+        return self.world.decode_contacts(z)
+
+    def decode_q(self, z):
+        return self.world.decode_q(z)
+
+
+def test_two_fidelity_constant_offset_gives_the_draft_weights(robot32, models):
+    """full = draft + constant: re-scoring must not move any MPPI weight (the raw full costs
+    in one softmax with the draft costs gave the re-scored particles all the weight)."""
+    world, draft = models
+    cfg = HybridConfig(top_m=5)
+    hyb = HybridRollout(robot32, _DraftPredictingWorld(world, draft), draft, cfg)
+    hyb.observe(_obs())  # no latent goal: the untrained model's c_goal is ~1e7, float32 noise ~1
+    state = _state()
+    cost = HybridCost(robot32, KinematicCost(robot32), cfg)
+    u = torch.randn(30, 8, 7, generator=torch.Generator().manual_seed(4)) * 0.3
+    r = hyb.rollout(state, u)
+    J = discounted_sum(cost(r, state), 0.98)
+    for const in (-50.0, -3.0, 4.0):
+        J2 = hyb.rescore(
+            state, u, r, J, lambda rr, c=const: discounted_sum(cost(rr, state), 0.98) + c
+        )
+        torch.testing.assert_close(mppi_weights(J2, 0.05), mppi_weights(J, 0.05))
+        assert hyb.timings["rescore_offset"] == pytest.approx(const, abs=1e-4)
+
+
+def test_draft_safeguard_checks_the_executed_action(robot32, models):
+    """The one-step draft error is that of the action that ran (after the MPPI update and the
+    projection), not of the pre-update mean (particle 0)."""
+    world, draft = models
+    hyb = HybridRollout(robot32, world, draft, HybridConfig())
+    hyb.observe(_obs(0))
+    z_ctx, a_ctx = hyb._context()
+    u = torch.zeros(5, 8, 7)  # particle 0, the pre-update mean, is at rest
+    hyb.rollout(_state(), u)
+    executed = torch.tensor([0.6, -0.4, 0.5, 0.8, -0.7, 0.3, 0.9])
+    with torch.no_grad():
+        z1 = world.encode(_obs(1).unsqueeze(0))[0]
+        pred = draft.rollout(z_ctx, executed.reshape(1, 1, 7), a_ctx)[0, 0]
+        pred_mean = draft.rollout(z_ctx, u[:1, :1], a_ctx)[0, 0]
+    expected = float((pred - z1).norm() / z1.norm())
+    assert abs(expected - float((pred_mean - z1).norm() / z1.norm())) > 1e-3  # distinguishable
+    hyb.observe(_obs(1), executed)
+    assert hyb.last_draft_error == pytest.approx(expected, rel=1e-5)
 
 
 def test_draft_fallback_triggers_and_expires(robot32, models):
@@ -143,7 +254,7 @@ def test_draft_fallback_triggers_and_expires(robot32, models):
     u = torch.zeros(5, 8, 7)
     hyb.rollout(state, u)
     assert hyb.using_draft
-    hyb.observe(_obs(7))  # a very different observation: large one-step draft error
+    hyb.observe(_obs(7), u[0, 0])  # a very different observation: large one-step draft error
     assert hyb.last_draft_error > 0.1 and not hyb.using_draft and hyb.fallbacks == 1
     for _ in range(4):  # small errors afterwards: count down T_full steps
         hyb.rollout(state, u)

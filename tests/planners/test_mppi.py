@@ -89,34 +89,34 @@ def test_cost_terms_against_hand_values():
 
 
 def test_rotation_cost_equals_its_definition_and_goal_quaternions_are_normalised():
-    from tactic.planners.costs import _goal_rotation, _quat_to_matrix
+    from tactic.planners.costs import goal_rotation, quat_to_matrix
 
     gen = torch.Generator().manual_seed(4)
     quats = torch.nn.functional.normalize(
         torch.randn(6, 4, generator=gen, dtype=torch.float64), dim=-1
     )
-    R = _quat_to_matrix(quats)  # (6, 3, 3) rotations
-    Rg = _goal_rotation(quats[0], R)
+    R = quat_to_matrix(quats)  # (6, 3, 3) rotations
+    Rg = goal_rotation(quats[0], R)
     eye = torch.eye(3, dtype=torch.float64)
     ref = (eye - Rg.mT @ R).square().sum((-1, -2))  # ||I - R_g^T R||_F^2, as in the paper
     _, c_rot = ee_pose_cost(torch.zeros(6, 3), R, torch.zeros(3), Rg, 0.1, 1.0)
     torch.testing.assert_close(c_rot, ref, atol=1e-12, rtol=0)
     # near the goal in float32 the cost stays non-negative and close to the exact value
-    tiny = _quat_to_matrix(torch.tensor([1.0, 1e-4, 0.0, 0.0], dtype=torch.float64))[None]
+    tiny = quat_to_matrix(torch.tensor([1.0, 1e-4, 0.0, 0.0], dtype=torch.float64))[None]
     _, c32 = ee_pose_cost(torch.zeros(1, 3), tiny.float(), torch.zeros(3), eye.float())
     exact = (eye - tiny).square().sum((-1, -2))
     assert float(c32) >= 0 and abs(float(c32) - float(exact)) < 1e-9
     # a scaled quaternion is the same goal; a zero one is an error
-    torch.testing.assert_close(_goal_rotation(3.0 * quats[1], R), _goal_rotation(quats[1], R))
+    torch.testing.assert_close(goal_rotation(3.0 * quats[1], R), goal_rotation(quats[1], R))
     with pytest.raises(ValueError, match="non-zero"):
-        _goal_rotation(torch.zeros(4), R)
+        goal_rotation(torch.zeros(4), R)
 
 
 def test_spring_forces_compression_and_release():
     # one particle, one contact, joint motion 1D: Jn = [1] so dx_n = dq
     jn = torch.ones(1, 4, 1, 1)
     dq = torch.tensor([[[-0.01], [-0.01], [0.03], [-0.01]]])  # into, into, away, into
-    f = spring_forces(jn, dq, torch.tensor([2.0]), k_spr=100.0, delta_max=0.05)
+    f = spring_forces(jn, dq, torch.tensor([2.0]), k_spr=100.0, f_max=5.0)
     # delta: 0.02 -> 0.03 -> 0.04 -> max(0, 0.01) -> 0.02
     assert torch.allclose(f[0, :, 0], torch.tensor([3.0, 4.0, 1.0, 2.0]))
 
@@ -126,11 +126,11 @@ def test_spring_forces_match_the_clamped_recursion():
     gen = torch.Generator().manual_seed(3)
     jn = torch.randn(5, 12, 3, 7, generator=gen, dtype=torch.float64)
     dq = 0.01 * torch.randn(5, 12, 7, generator=gen, dtype=torch.float64)
-    f0 = torch.tensor([0.5, 4.0, 40.0], dtype=torch.float64)  # the last one hits delta_max
-    k_spr, delta_max = 200.0, 0.05
-    f = spring_forces(jn, dq, f0, k_spr, delta_max)
+    f0 = torch.tensor([0.5, 4.0, 40.0], dtype=torch.float64)  # the last one hits f_max
+    k_spr, f_max = 200.0, 10.0
+    f = spring_forces(jn, dq, f0, k_spr, f_max)
     dx = torch.einsum("nhkj,nhj->nhk", jn, dq)
-    delta = (f0 / k_spr).clamp(0, delta_max).expand(5, 3)
+    delta = (f0.clamp(0, f_max) / k_spr).expand(5, 3)
     ref = []
     for i in range(12):
         delta = (delta - dx[:, i]).clamp(min=0)
@@ -138,6 +138,63 @@ def test_spring_forces_match_the_clamped_recursion():
     ref = torch.stack(ref, 1)
     assert bool((ref == 0).any()) and bool((ref > 0).any())  # both regimes occur
     torch.testing.assert_close(f, ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("f_meas", [20.0, 30.0, 60.0])
+def test_c_active_represents_measured_forces_above_f_safe(robot32, f_meas):
+    """Holding still against a contact measured above F_safe costs [f - F_safe]^2 per step
+    (the old 0.05 m compression bound modelled every such contact as 11.3 N: cost 0)."""
+    q0 = torch.tensor([0.1, 0.5, 3.0, -1.0, 0.2, -0.8, 1.5])
+    forces = torch.zeros(22)
+    forces[8] = f_meas
+    state = _state(q0, forces)
+    rollout = KinematicRollout(robot32).rollout(state, torch.zeros(3, 8, 7))
+    cfg = KinematicCostConfig()
+    active = KinematicCost(robot32, cfg).terms(rollout, state)["active"]
+    expected = torch.full((3, 8), (f_meas - cfg.f_safe) ** 2)
+    torch.testing.assert_close(active, expected, rtol=1e-5, atol=1e-3)
+    assert cfg.k_spr * 0.05 < cfg.f_safe  # the bound this replaces was below F_safe
+    with pytest.raises(ValueError, match="must exceed f_safe"):
+        KinematicCostConfig(f_max=10.0)
+
+
+def test_infeasible_steps_are_penalised_x1000(robot32):
+    """App. E: a step outside the hard joint limits, or in predicted self-collision, has its
+    c_lim / c_coll multiplied by 1000; feasible steps keep the soft terms."""
+    q_max = robot32.q_max.float()
+    q = torch.zeros(2, 3, 7)
+    q[:, :, 1] = q_max[1] - 0.01  # inside the soft margin, below the hard limit
+    q[1, 2, 1] = q_max[1] + 0.01  # particle 1, step 2: past the hard limit
+    rollout = TensorDict(
+        {
+            R_Q: q,
+            "qd": torch.zeros(2, 3, 7),
+            "dq": torch.zeros(2, 3, 7),
+            R_CONTACT_JN: torch.zeros(2, 3, 0, 7),
+        },
+        batch_size=[2, 3],
+    )
+    state = _state(torch.zeros(7))
+
+    def coll(qq):  # a self-collision cost that is 0.05 (> 0.02: colliding) on particle 0, step 0
+        c = torch.zeros(qq.shape[:-1])
+        c[0, 0] = 0.05
+        c[1, 0] = 0.01
+        return c
+
+    soft = joint_limit_cost(q, robot32.q_min.float(), q_max)
+    plain = KinematicCost(robot32, KinematicCostConfig(infeasible_factor=1.0), coll).terms(
+        rollout, state
+    )
+    cost = KinematicCost(robot32, KinematicCostConfig(), coll).terms(rollout, state)
+    torch.testing.assert_close(plain["lim"], 1000.0 * soft)
+    factor = torch.ones(2, 3)
+    factor[1, 2] = 1000.0
+    torch.testing.assert_close(cost["lim"], 1000.0 * soft * factor)
+    assert cost["lim"][1, 2] > 1000 * cost["lim"][1, 1]
+    torch.testing.assert_close(cost["coll"][0, 0], torch.tensor(1000.0 * 1000.0 * 0.05))
+    torch.testing.assert_close(cost["coll"][1, 0], torch.tensor(1000.0 * 0.01))
+    torch.testing.assert_close(plain["coll"][0, 0], torch.tensor(1000.0 * 0.05))
 
 
 def test_kinematic_rollout(robot32):
@@ -177,6 +234,9 @@ def _reach_problem(robot32, use_shaping=True):
 
 def test_mppi_reduces_cost_and_mean_shifts(robot32):
     mppi, state, goal = _reach_problem(robot32)
+    # repeated plan() on one state at rest: the cross-replan smoothing term would charge every
+    # plan its acceleration from zero velocity; this checks the optimisation of the task cost
+    mppi.cfg.w_smooth = 0.0
     first = None
     for i in range(15):
         mppi.plan(state)
@@ -200,6 +260,40 @@ def test_closed_loop_reaches_in_free_space(robot32):
         q = q + 0.025 * u
     p, _ = robot32.ee_pose(q)
     assert (p - goal).norm() < 0.03
+
+
+def test_cross_replan_smoothing_cost_and_its_effect_on_jerk(robot32):
+    """lambda_acc ||(u_0 - u_prev) / dt||^2 against the last executed action (the measured
+    joint velocity before the first step), and less jerk in closed loop than without it."""
+    mppi, state, goal = _reach_problem(robot32)
+    u0 = torch.tensor([[0.1, 0.0, 0.0, 0.0, 0.0, 0.0, -0.2], [0.0] * 7])
+    qd = torch.full((7,), 0.05)
+    state.set(keys.QD, qd)
+    expected = mppi.cfg.w_smooth * ((u0 - qd) / mppi.cfg.dt).square().sum(-1)
+    torch.testing.assert_close(mppi.smoothing_cost(u0, state), expected)
+    executed = mppi.step(state)[0]
+    torch.testing.assert_close(mppi.u_prev, executed)
+    expected = mppi.cfg.w_smooth * ((u0 - executed) / mppi.cfg.dt).square().sum(-1)
+    torch.testing.assert_close(mppi.smoothing_cost(u0, state), expected)
+    mppi.reset()
+    assert mppi.u_prev is None
+
+    from tactic.eval.metrics import mean_jerk
+
+    jerk, dist = {}, {}
+    for w in (0.0, MPPIConfig().w_smooth):
+        mppi, state, goal = _reach_problem(robot32)
+        mppi.cfg.w_smooth = w
+        q, actions = state.get(keys.Q).clone(), []
+        for _ in range(60):
+            state.set(keys.Q, q)
+            actions.append(mppi.step(state)[0])
+            q = q + 0.025 * actions[-1]
+        jerk[w] = mean_jerk(torch.stack(actions).numpy(), 0.025)
+        dist[w] = float((robot32.ee_pose(q)[0] - goal).norm())
+    assert MPPIConfig().w_smooth > 0  # on by default
+    assert jerk[MPPIConfig().w_smooth] < 0.8 * jerk[0.0]  # measured: 25.6 vs 40.3 rad/s^3
+    assert max(dist.values()) < 0.02  # both still reach (m)
 
 
 def _with_bad_q(state, joint: int, value: float):
@@ -269,7 +363,7 @@ def test_planner_module_in_a_torchrl_rollout():
     from tactic.envs import make
 
     env = make("maze", seed=1, images=False, max_steps=6)
-    ctrl = make_controller("tactic-k", mppi=MPPIConfig(n_particles=32))
+    ctrl = make_controller("tactic-k", task=env.task, mppi=MPPIConfig(n_particles=32))
     ctrl.reset()
     td = env.rollout(6, policy=ctrl, break_when_any_done=False)
     assert td.batch_size == (6,)
@@ -356,7 +450,7 @@ def test_cost_follows_the_planners_contacts(robot32):
     prepared = mppi.prepare(state)
     u = 0.3 * torch.randn(6, 5, 7, generator=torch.Generator().manual_seed(2))
     rollout = mppi.model.rollout(prepared, u)
-    cost = KinematicCost(robot32, KinematicCostConfig(delta_max=0.2))  # 40 N stays above F_safe
+    cost = KinematicCost(robot32)  # 40 N is represented (f_max = 100 N)
     with_plan = cost.terms(rollout, prepared)["active"]
     without = cost.terms(rollout, state)["active"]
     torch.testing.assert_close(with_plan, without)

@@ -270,12 +270,12 @@ def test_qp_fallback_above_cap_matches_enumeration():
     A = torch.randn(10, 7, generator=gen, dtype=F64)
     d = torch.randn(3, 4, 7, generator=gen, dtype=F64)
     mu = 0.3 * torch.randn(4, 7, generator=gen, dtype=F64)
-    y_fallback, mod_fallback = safety_projection(d, mu, A, max_enum=8)  # cvxpy path
+    y_fallback, mod_fallback = safety_projection(d, mu, A, max_enum=8)  # dual active set
     y_enum, mod_enum = safety_projection(d, mu, A, max_enum=10)  # 1024 active sets
     assert torch.equal(mod_fallback, mod_enum) and bool(mod_enum.any())
-    np.testing.assert_allclose(y_fallback.numpy(), y_enum.numpy(), atol=1e-5)
-    assert float(((mu + y_fallback) @ A.T).min()) >= -1e-7
-    assert float(((mu + y_enum) @ A.T).min()) >= -1e-9
+    np.testing.assert_allclose(y_fallback.numpy(), y_enum.numpy(), atol=1e-12)
+    assert float(((mu + y_fallback) @ A.T).min()) >= -1e-12
+    assert float(((mu + y_enum) @ A.T).min()) >= -1e-12
 
 
 def test_qp_project_equals_the_perturbation_form():
@@ -324,6 +324,150 @@ def test_qp_rejects_non_finite():
         safety_projection(d, mu, A.index_fill(0, torch.tensor([1]), bad))
     with pytest.raises(ValueError):
         safety_projection(d, mu, torch.randn(2, 6))
+
+
+# ---------------------------------------------------------------- safety QP: exact in float32
+
+EPS32 = float(np.finfo(np.float32).eps)
+
+
+def _assert_kkt(x: np.ndarray, z: np.ndarray, A: np.ndarray, tol: float, lam=None) -> None:
+    """The QP's optimality conditions for ``z = argmin ||z - x||^2 s.t. A z >= 0``, in float64.
+
+    Multipliers are ``lam`` if given, else recovered from ``z`` alone: NNLS of ``z - x`` on
+    the rows active at ``z``. Checked per sample relative to its scale: primal feasibility
+    ``a_k z >= 0`` (unit rows), dual feasibility ``lam >= 0``, stationarity
+    ``z - x = A^T lam`` and complementary slackness ``lam_k a_k z = 0``.
+    """
+    norms = np.linalg.norm(A, axis=1)
+    unit = A / norms[:, None]
+    for i, (xi, zi) in enumerate(zip(x, z, strict=True)):
+        size = np.linalg.norm(xi)
+        w = unit @ zi  # (K,) unit-row constraint values
+        if lam is None:
+            mu = np.zeros(len(A))
+            act = np.abs(w) <= 1e-9 * size
+            if act.any():
+                mu[act] = nnls(unit[act].T, zi - xi, maxiter=100 * len(A))[0]
+        else:
+            mu = lam[i] * norms  # multipliers of the unit rows
+        scale = size + mu.sum()
+        assert w.min() >= -tol * size, ("primal", i, w.min() / size)
+        assert mu.min() >= 0.0, ("dual", i)
+        stat = np.linalg.norm(zi - xi - unit.T @ mu) / scale
+        assert stat <= tol, ("stationarity", i, stat)
+        comp = float(mu @ np.abs(w)) / (size * scale)
+        assert comp <= tol, ("complementarity", i, comp)
+
+
+def _exact_projection(x: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Independent reference: Moreau's ``z = x + A^T lam``, ``lam = NNLS(A^T, -x)`` per sample
+    (scipy's Lawson-Hanson, float64, on the rows as given), certified by :func:`_assert_kkt`."""
+    lam = np.array([nnls(A.T, -xi, maxiter=100 * len(A))[0] for xi in x])
+    z = x + lam @ A
+    _assert_kkt(x, z, A, 1e-10, lam=lam)
+    return z
+
+
+@pytest.fixture(scope="module")
+def kinova():
+    from tactic.robots import load_robot
+
+    return load_robot("kinova3")
+
+
+def _taxel_rows(robot, rng: np.random.Generator, k: int) -> np.ndarray:
+    """Normal Jacobian rows of ``k`` distinct taxels at a random configuration, (k, 7)."""
+    lo = np.maximum(robot.q_min.double().numpy(), -np.pi)
+    hi = np.minimum(robot.q_max.double().numpy(), np.pi)
+    idx = rng.choice(robot.n_taxels, k, replace=False)
+    return robot.contact_rows_numpy(rng.uniform(lo, hi), idx)[1]
+
+
+def _rows(kind: str, k: int, rng: np.random.Generator, robot) -> np.ndarray:
+    if kind == "taxel":
+        return _taxel_rows(robot, rng, k)
+    if kind.startswith("wedge"):  # k rows within a tiny angle of one direction
+        theta = float(kind.split("-", 1)[1])
+        return rng.standard_normal(7) + theta * rng.standard_normal((k, 7))
+    # "scaled": norms 1e-3..1e3, and two rows 1e5 apart
+    A = rng.standard_normal((k, 7)) * 10.0 ** rng.uniform(-3, 3, (k, 1))
+    A[0] *= 1e5 / np.linalg.norm(A[0])
+    A[1] /= np.linalg.norm(A[1])
+    return A
+
+
+ROW_SETS = (
+    [("taxel", k) for k in (2, 4, 6, 8, 10, 12, 22)]
+    + [(f"wedge-{t}", k) for t in ("1e-3", "1e-5") for k in (2, 3, 5)]
+    + [("scaled", k) for k in (3, 6, 10)]
+)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+@pytest.mark.parametrize("solver", ["enumeration", "dual"])
+@pytest.mark.parametrize(("kind", "k"), ROW_SETS, ids=[f"{r}-{k}" for r, k in ROW_SETS])
+def test_qp_is_the_exact_minimiser_to_rounding(kind, k, solver, dtype, kinova):
+    """Real taxel rows, thin wedges and badly scaled rows against the exact minimiser: in
+    float32 (the planner's dtype) within 2 eps32 |x| of it and feasible to 2 eps32 |x|; in
+    float64 all optimality conditions to 1e-9. The old float32 enumeration was up to 0.9 |x|
+    off on taxel rows and infeasible by 0.9 |x| on rows 1e5 apart."""
+    if solver == "enumeration" and k > 10:
+        pytest.skip("2^K enumeration above K = 10")
+    rng = np.random.default_rng([k, len(kind), ROW_SETS.index((kind, k))])
+    for _ in range(3):
+        A = _rows(kind, k, rng, kinova)
+        x = rng.standard_normal((150, 7)) * 0.7 - 0.3 * A.sum(0) / np.abs(A).max()
+        xt = torch.from_numpy(x).to(dtype)
+        max_enum = 10 if solver == "enumeration" else 0
+        qp = shaping.SafetyQP(torch.from_numpy(A).to(dtype), max_enum=max_enum, host_rows=A)
+        z, modified = qp.project(xt)
+        assert z.dtype == dtype and bool(modified.any())
+        x64, z64 = xt.double().numpy(), z.double().numpy()
+        ref = _exact_projection(x64, A)
+        size = np.linalg.norm(x64, axis=1)
+        dist = np.linalg.norm(z64 - ref, axis=1) / size
+        unit = A / np.linalg.norm(A, axis=1, keepdims=True)
+        if dtype == torch.float32:
+            assert dist.max() <= 2 * EPS32
+            assert ((z64 @ unit.T).min(1) / size).min() >= -2 * EPS32
+        else:
+            assert dist.max() <= 1e-9
+            _assert_kkt(x64, z64, A, 1e-9)
+        assert torch.equal(z[~modified], xt[~modified])  # satisfied samples bit for bit
+
+
+def test_qp_is_invariant_to_row_scaling_duplicates_and_zero_rows():
+    gen = _gen(80)
+    A = torch.randn(4, 7, generator=gen, dtype=F64)
+    d = torch.randn(6, 5, 7, generator=gen, dtype=F64)
+    mu = 0.3 * torch.randn(5, 7, generator=gen, dtype=F64) - A.sum(0)
+    y, modified = safety_projection(d, mu, A)
+    scales = torch.tensor([1e-4, 3.0, 1e5, 0.5], dtype=F64)[:, None]
+    redundant = torch.cat([scales * A, torch.zeros(2, 7, dtype=F64), 7.0 * A[:2]])
+    assert shaping.cone_rows(redundant.numpy()).shape == (4, 7)
+    y2, modified2 = safety_projection(d, mu, redundant)
+    torch.testing.assert_close(y2, y, atol=1e-14, rtol=0)
+    assert torch.equal(modified2, modified) and bool(modified.any())
+    # only zero rows: nothing to enforce
+    y0, m0 = safety_projection(d, mu, torch.zeros(3, 7, dtype=F64))
+    assert torch.equal(y0, d) and not bool(m0.any())
+
+
+def test_qp_dual_solver_raises_instead_of_returning_an_unconverged_answer():
+    gen = _gen(81)
+    A = torch.randn(10, 7, generator=gen, dtype=F64)
+    x = -3.0 * A.sum(0, keepdim=True)  # violates most rows: needs several iterations
+    with pytest.raises(RuntimeError, match="did not converge"):
+        shaping.SafetyQP(A, max_enum=0, max_iter=2).project(x)
+    z, _ = shaping.SafetyQP(A, max_enum=0).project(x)
+    np.testing.assert_allclose(z.numpy(), _exact_projection(x.numpy(), A.numpy()), atol=1e-12)
+
+
+def test_qp_more_than_62_distinct_rows_is_refused():
+    A = torch.randn(63, 7, generator=_gen(82), dtype=F64)
+    with pytest.raises(ValueError, match="at most 62"):
+        shaping.SafetyQP(A).project(-A.sum(0, keepdim=True))
 
 
 def test_subset_masks():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tactic.data.planner import CollisionChecker, RRTConfig, densify, plan, rrt_connect
+from tactic.data.rrt import CollisionChecker, RRTConfig, densify, plan, rrt_connect
 
 
 class WallWithGap:
@@ -73,15 +73,15 @@ def test_validity_modes_agree_with_mujoco_contacts(maze):
     free = CollisionChecker(maze, RRTConfig(mode="free"))
     contact = CollisionChecker(maze, RRTConfig(mode="contact"))
     q_goal = maze.layout["q_goal"]
-    maze._set_arm(q_goal)  # the env's own model and data, poles upright at reset
-    pens = [pen for _, pen, _ in maze._robot_pole_penetrations()]
+    maze.set_arm(q_goal)  # the env's own model and data, poles upright at reset
+    pens = [pen for _, pen, _ in maze.robot_pole_penetrations()]
     assert pens and max(pens) <= maze.cfg.goal_clearance + 1e-6
     assert not free.valid(q_goal)  # the Maze goal touches poles by construction
     assert contact.valid(q_goal)  # shallow contact, within the force bound
     # far from every pole, above the floor: valid in both modes
     q_up = np.array([0.0, -0.5, 3.14, -1.5, 0.0, -0.5, 1.57])
-    maze._set_arm(q_up)
-    assert not maze._robot_pole_penetrations()
+    maze.set_arm(q_up)
+    assert not maze.robot_pole_penetrations()
     assert free.valid(q_up) and contact.valid(q_up)
 
 
@@ -94,6 +94,6 @@ def test_plan_on_the_maze_reaches_the_goal_pose(maze):
     for a, b in zip(res.path[start:-1], res.path[start + 1 :], strict=True):
         assert checker.segment_valid(a, b)
     # the last configuration reaches the target, checked with MuJoCo's kinematics
-    maze._set_arm(res.path[-1])
+    maze.set_arm(res.path[-1])
     p, _ = maze.ee_pose()
     assert np.linalg.norm(p - maze.goal_pos) <= RRTConfig().goal_pos_tol + 1e-9

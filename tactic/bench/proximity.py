@@ -14,10 +14,10 @@ Examples:
 from __future__ import annotations
 
 import logging
-import time
 
 import numpy as np
 
+from tactic.bench.timing import median_ms
 from tactic.envs.proximity import (
     intrinsics_from_fovy,
     proximity_mask,
@@ -85,15 +85,6 @@ def synthetic_scene(height: int = 64, width: int = 64, seed: int = 0) -> dict[st
     }
 
 
-def _median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(times))
-
-
 def bench_proximity(height: int = 64, width: int = 64, repeats: int = 50) -> dict[str, float]:
     """Median wall time (ms) of the proximity mask and its two parts on :func:`synthetic_scene`.
 
@@ -109,7 +100,6 @@ def bench_proximity(height: int = 64, width: int = 64, repeats: int = 50) -> dic
     def full() -> np.ndarray:
         return proximity_mask(depth, seg, K, pts, forces)
 
-    full()  # warm-up
     result = {
         "height": height,
         "width": width,
@@ -118,17 +108,17 @@ def bench_proximity(height: int = 64, width: int = 64, repeats: int = 50) -> dic
         "object_fraction": float((seg == OBJECT_ID).mean()),
         "n_active_taxels": int((forces > 2.0).sum()),
         "radius_px": r,
-        "mask_ms": _median_ms(full, repeats),
-        "visual_ms": _median_ms(lambda: visual_proximity(depth, seg, K), repeats),
-        "taxel_ms": _median_ms(
-            lambda: taxel_indicator(depth.shape, pts, forces, K, 2.0, r), repeats
-        ),
+        "mask_ms": median_ms(full, repeats, warmup=1)["median_ms"],
+        "visual_ms": median_ms(lambda: visual_proximity(depth, seg, K), repeats, 0)["median_ms"],
+        "taxel_ms": median_ms(
+            lambda: taxel_indicator(depth.shape, pts, forces, K, 2.0, r), repeats, 0
+        )["median_ms"],
     }
     return result
 
 
 def main() -> None:
-    """Log the timings at 64x64 and 128x128 (``python -m tactic.envs.bench_proximity``)."""
+    """Log the timings at 64x64 and 128x128 (``python -m tactic.bench.proximity``)."""
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     for size in (64, 128):
         r = bench_proximity(size, size)

@@ -1,6 +1,6 @@
-"""Planner benchmarks behind ``tactic bench planner``.
+"""Planner benchmarks behind ``tactic bench planner`` and ``tactic bench controller``.
 
-Two parts:
+Three parts:
 
 1. **Latency of our planning step** at the paper's size (N=100, H=8) and a STORM-like size
    (N=1000, H=30), with and without active contacts (which enable shaping and the QP),
@@ -12,6 +12,10 @@ Two parts:
    pytorch_mppi``). Reported: latency per planning step, and the task cost each reaches in
    closed loop when every control step gets the same wall-clock budget (each planner
    iterates as often as the budget allows, at least once).
+3. **Full control steps** of a named controller in a real episode (:func:`bench_controller`).
+
+Times are taken by :func:`tactic.bench.timing.median_ms` (and :func:`~tactic.bench.timing.timed`
+inside a control loop); the closed loop's per-step budget is a deadline, not a measurement.
 """
 
 from __future__ import annotations
@@ -25,41 +29,45 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from tactic import keys
-from tactic.benchmarks import median_ms
+from tactic.bench.timing import median_ms, timed
+from tactic.geometry import mat_to_quat
 from tactic.planners.costs import (
     KinematicCost,
     KinematicCostConfig,
-    _goal_rotation,
     action_cost,
     ee_pose_cost,
+    goal_rotation,
     joint_limit_cost,
 )
 from tactic.planners.mppi import MPPI, MPPIConfig
 from tactic.planners.rollout import KinematicRollout
 from tactic.robots import load_robot
 
+# the Gen3 problem of the figures in docs/benchmarks.md: start and goal offset, rad (7,)
 Q0 = (0.0, 0.3, 3.1, -1.6, 0.0, -0.9, 1.6)
 DQ_GOAL = (0.4, 0.35, 0.0, 0.5, 0.3, -0.3, 0.2)
+DT = 0.025  # s, control period of the peers' integrator (40 Hz, as the planner's)
 
 
 def _quat(R: torch.Tensor) -> torch.Tensor:
-    import mujoco
-
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, R.double().numpy().reshape(-1))
-    return torch.tensor(q, dtype=torch.float32)
+    return torch.tensor(mat_to_quat(R.double().numpy()), dtype=torch.float32)
 
 
 def reaching_problem(robot, forces: torch.Tensor | None = None) -> TensorDict:
-    """State TensorDict of the benchmark: start q, a reachable goal pose, optional forces."""
+    """State TensorDict of the benchmark: start q, a reachable goal pose, optional forces.
+
+    ``forces`` (n_taxels,) N; zero by default.
+    """
     q0 = torch.tensor(Q0, dtype=torch.float32)
+    if q0.numel() != robot.n_dof:
+        raise ValueError(f"the reaching problem is posed for 7 joints, robot has {robot.n_dof}")
     p, R = robot.ee_pose((q0 + torch.tensor(DQ_GOAL)).to(robot.q_min))
     return TensorDict(
         {
             keys.OBS: {
                 "q": q0,
-                "qd": torch.zeros(7),
-                "tactile": torch.zeros(22) if forces is None else forces,
+                "qd": torch.zeros(robot.n_dof),
+                "tactile": torch.zeros(robot.n_taxels) if forces is None else forces,
             },
             keys.GOAL: {"ee_pos": p.float(), "ee_quat": _quat(R)},
         },
@@ -77,37 +85,33 @@ def bench_latency(
             (at least 30, at most 1000), so the median of a 2 ms step rests on hundreds of
             samples and a brief slowdown of a shared machine does not move it.
     """
-    robot = load_robot("kinova3").float()
+    robot = load_robot().float()
     rows = []
     for n, h in sizes:
         for contacts in (0, 2):
-            forces = torch.zeros(22)
+            forces = torch.zeros(robot.n_taxels)
             if contacts:
                 forces[[3, 8]] = 20.0  # above F_safe: shaping and the safety QP both run
             state = reaching_problem(robot, forces)
             cfg = MPPIConfig(n_particles=n, horizon=h)
             mppi = MPPI(robot, KinematicRollout(robot, cfg.dt), KinematicCost(robot), cfg)
-            t = time.perf_counter()
-            for _ in range(5):
-                mppi.plan(state)
-            step = (time.perf_counter() - t) / 5
+            step = median_ms(lambda m=mppi, s=state: m.plan(s), 5, warmup=0)["median_ms"] / 1e3
             reps = repeats if repeats is not None else int(min(1000, max(30, seconds / step)))
             parts = {k: [] for k in ("sample_ms", "rollout_ms", "cost_ms", "update_ms")}
-            total = []
-            for _ in range(reps):
-                t = time.perf_counter()
-                mppi.plan(state)
-                total.append((time.perf_counter() - t) * 1e3)
-                for k in parts:
-                    parts[k].append(mppi.stats[k])
+
+            def collect(_, m=mppi, parts=parts) -> None:
+                for k, v in parts.items():
+                    v.append(m.stats[k])
+
+            total = median_ms(lambda m=mppi, s=state: m.plan(s), reps, warmup=0, after=collect)
             rows.append(
                 {
                     "n_particles": n,
                     "horizon": h,
                     "active_contacts": contacts,
                     "steps": reps,
-                    "total_median_ms": float(np.median(total)),
-                    "total_p90_ms": float(np.percentile(total, 90)),
+                    "total_median_ms": total["median_ms"],
+                    "total_p90_ms": total["p90_ms"],
                     **{
                         k.replace("_ms", "_median_ms"): float(np.median(v))
                         for k, v in parts.items()
@@ -119,7 +123,7 @@ def bench_latency(
 
 # ----------------------------------------------------------------------------- peers
 class _Reach:
-    """The shared reaching cost on batched joint states, (K, 7) -> (K,) per step.
+    """The shared reaching cost on batched joint states, (K, n_dof) -> (K,) per step.
 
     The same terms and weights as :class:`KinematicCost` without contacts (joint limits,
     end-effector pose, action), computed with pure functions (no TensorDict per call).
@@ -129,7 +133,7 @@ class _Reach:
         self.cfg = KinematicCostConfig(w_coll=0.0)
         self.robot = robot
         self.goal_pos = state.get(keys.GOAL_POS)
-        self.goal_rot = _goal_rotation(state.get(keys.GOAL_QUAT), self.goal_pos)
+        self.goal_rot = goal_rotation(state.get(keys.GOAL_QUAT), self.goal_pos)
 
     def step_cost(self, q: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         c = self.cfg
@@ -164,11 +168,12 @@ def _pytorch_mppi(robot, state, n, h):
     from pytorch_mppi import MPPI as PMPPI
 
     reach = _Reach(robot, state)
-    sigma = torch.eye(7) * 0.3**2
+    n_dof = robot.n_dof
+    sigma = torch.eye(n_dof) * 0.3**2
     ctrl = PMPPI(
-        lambda x, u: x + 0.025 * u,
+        lambda x, u: x + DT * u,
         reach.step_cost,
-        7,
+        n_dof,
         sigma,
         num_samples=n,
         horizon=h,
@@ -194,21 +199,21 @@ def _torchrl_mppi(robot, state, n, h):
     from torchrl.objectives.value import TDLambdaEstimator
 
     reach = _Reach(robot, state)
+    n_dof = robot.n_dof
 
     class KinematicWorld(torch.nn.Module):
         def forward(self, q, u):
-            q1 = q + 0.025 * u
-            return q1, -reach.step_cost(q1.reshape(-1, 7), u.reshape(-1, 7)).reshape(
-                *q.shape[:-1], 1
-            )
+            q1 = q + DT * u
+            cost = reach.step_cost(q1.reshape(-1, n_dof), u.reshape(-1, n_dof))
+            return q1, -cost.reshape(*q.shape[:-1], 1)
 
     world = TensorDictModule(KinematicWorld(), in_keys=["q", "action"], out_keys=["q", "reward"])
 
     class Env(ModelBasedEnvBase):
         def __init__(self):
             super().__init__(world_model=world, batch_size=torch.Size([]))
-            self.observation_spec = Composite(q=Unbounded(shape=(7,)))
-            self.action_spec = Unbounded(shape=(7,))
+            self.observation_spec = Composite(q=Unbounded(shape=(n_dof,)))
+            self.action_spec = Unbounded(shape=(n_dof,))
             self.reward_spec = Unbounded(shape=(1,))
 
         def _reset(self, td=None):
@@ -253,7 +258,7 @@ def bench_peers(
     times with ``torch.manual_seed(trial)`` and the mean, min and max cost are reported
     (ours is deterministic up to how many iterations fit in the budget).
     """
-    robot = load_robot("kinova3").float()
+    robot = load_robot().float()
     rows = []
     for n, h in sizes:
         latency = {}
@@ -305,29 +310,30 @@ def _closed_loop(robot, name: str, n: int, h: int, steps: int, budget: float):
         while refinable and time.perf_counter() < t_end:
             a, k = plan(st), k + 1
         iters.append(k)
-        u = commit(a).reshape(7).clamp(-robot.qd_max, robot.qd_max)
-        q = q + 0.025 * u
+        u = commit(a).reshape(robot.n_dof).clamp(-robot.qd_max, robot.qd_max)
+        q = q + DT * u
         running += float(reach.step_cost(q[None], u[None])[0])
     p, _ = robot.ee_pose(q)
     return running, float((p - st.get(keys.GOAL_POS)).norm()), iters
 
 
 def bench_controller(
-    name: str = "tactic", steps: int = 120, seed: int = 0, **controller_kwargs
+    name: str = "tactic", steps: int = 120, seed: int = 0, task: str = "maze", **controller_kwargs
 ) -> dict:
-    """Latency breakdown of full control steps in a real Maze episode (paper Appendix A).
+    """Latency breakdown of full control steps in a real episode of ``task`` (paper Appendix A).
 
     Parts (median / p90 ms over ``steps`` steps, episodes restarted when they end): render,
     proximity-mask generation, encoding, sampling + shaping + QP, kinematic rollout, latent
     (draft) rollout and decoding, full-model re-scoring, scoring, MPPI update, the
     controller's own latency (mask + planner call; the camera and physics of a real robot
     are not part of it) and the whole simulated step (planner call + environment step).
+    ``controller_kwargs`` go to ``make_controller`` (checkpoints, configs).
     """
     from tactic.envs import make
     from tactic.planners.controller import CONTROLLERS, make_controller
 
-    ctrl = make_controller(name, **controller_kwargs)
-    env = make("maze", seed=seed, images=CONTROLLERS[name].uses_images)
+    env = make(task, seed=seed, images=CONTROLLERS[name].uses_images)
+    ctrl = make_controller(name, task=env.task, **controller_kwargs)
     model = ctrl.mppi.model
     parts: dict[str, list[float]] = {}
 
@@ -338,11 +344,11 @@ def bench_controller(
     td = env.reset()
     ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
     for _ in range(steps):
-        t0 = time.perf_counter()
-        ctrl(td)
-        t1 = time.perf_counter()
-        out = env.step(td)["next"]
-        t2 = time.perf_counter()
+        own: dict[str, float] = {}
+        with timed(own, "planner"):
+            ctrl(td)
+        with timed(own, "env_step"):
+            out = env.step(td)["next"]
         st = ctrl.mppi.stats
         for k in ("sample_ms", "cost_ms", "update_ms"):
             add(k, st[k])
@@ -356,12 +362,12 @@ def bench_controller(
             add("full_model_all", tm["full_model_all"])
         for k, v in env.timings.items():
             add(k, v)
-        add("planner_ms", (t1 - t0) * 1e3)
+        add("planner_ms", own["planner_ms"])
         # what the controller itself spends: the proximity mask (computed with the
         # observation) and the planner call; simulation and rendering stand in for hardware
-        add("controller_ms", (t1 - t0) * 1e3 + env.timings.get("mask_ms", 0.0))
-        add("env_step_ms", (t2 - t1) * 1e3)
-        add("control_step_ms", (t2 - t0) * 1e3)
+        add("controller_ms", own["planner_ms"] + env.timings.get("mask_ms", 0.0))
+        add("env_step_ms", own["env_step_ms"])
+        add("control_step_ms", own["planner_ms"] + own["env_step_ms"])
         td = out
         if out.get(keys.DONE).item():
             td = env.reset()

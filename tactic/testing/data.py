@@ -1,7 +1,13 @@
 """Synthetic datasets in the stored format, written without a simulator (tests, benchmarks).
 
 Values are random but typed and shaped like a real Maze dataset, so storage, validation,
-statistics and the DataModule can be exercised in milliseconds.
+statistics and the DataModule can be exercised in milliseconds. Joint and taxel counts come
+from the robot (the package's default robot unless one is given).
+
+Examples:
+    >>> td = synthetic_episode(5, image_size=None)
+    >>> td.batch_size, td.get(keys.Q).shape[-1], td.get(keys.TACTILE).shape[-1]
+    (torch.Size([5]), 7, 22)
 """
 
 from __future__ import annotations
@@ -12,8 +18,9 @@ import torch
 from tensordict import TensorDict
 
 from tactic import keys
-from tactic.data.collect import progress_variables, write_stats
+from tactic.data.collect import progress_variables
 from tactic.data.schema import PROGRESS
+from tactic.data.stats import write_stats
 from tactic.data.storage import (
     FORMAT_VERSION,
     META_FILE,
@@ -23,12 +30,23 @@ from tactic.data.storage import (
     write_index,
     write_json_atomic,
 )
+from tactic.robots import Robot, load_robot
 
 
-def synthetic_episode(rows: int, image_size: int | None = 16, seed: int = 0) -> TensorDict:
-    """A (rows,) episode TensorDict with every stored key (images when ``image_size``)."""
+def synthetic_episode(
+    rows: int, image_size: int | None = 16, seed: int = 0, robot: Robot | None = None
+) -> TensorDict:
+    """A (rows,) episode TensorDict with every stored key (images when ``image_size``).
+
+    Args:
+        rows: rows of the episode.
+        image_size: px, square images; None for none.
+        seed: value stream.
+        robot: gives ``n_dof`` and ``n_taxels`` (default: ``load_robot()``).
+    """
+    robot = robot or load_robot()
     g = torch.Generator().manual_seed(seed)
-    n, ns = keys.N_DOF, keys.N_TAXELS
+    n, ns = robot.n_dof, robot.n_taxels
     f32 = torch.float32
 
     def r(*shape):
@@ -79,8 +97,19 @@ def make_synthetic_dataset(
     kinds: list[str] | None = None,
     image_size: int | None = 16,
     stats: bool = True,
+    robot: Robot | None = None,
 ) -> Path:
-    """Write a dataset of synthetic episodes (kinds alternate expert / random by default)."""
+    """Write a dataset of synthetic episodes (kinds alternate expert / random by default).
+
+    Args:
+        root: dataset directory (created).
+        rows: rows per episode.
+        kinds: kind per episode.
+        image_size: px, square images; None for a dataset without images.
+        stats: also write ``stats.json``.
+        robot: gives the sizes and the metadata's robot (default: ``load_robot()``).
+    """
+    robot = robot or load_robot()
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     kinds = kinds or ["expert" if i % 2 == 0 else "random" for i in range(len(rows))]
@@ -88,7 +117,7 @@ def make_synthetic_dataset(
     infos = {}
     first = None
     for i, (n, kind) in enumerate(zip(rows, kinds, strict=True)):
-        td = synthetic_episode(n, image_size, seed=i)
+        td = synthetic_episode(n, image_size, seed=i, robot=robot)
         first = first if first is not None else td
         idx = counts.get(kind, 0)
         counts[kind] = idx + 1
@@ -107,7 +136,7 @@ def make_synthetic_dataset(
     meta = {
         "format_version": FORMAT_VERSION,
         "task": "synthetic",
-        "robot": {"name": "kinova3", "n_dof": keys.N_DOF, "n_taxels": keys.N_TAXELS},
+        "robot": {"name": robot.name, "n_dof": robot.n_dof, "n_taxels": robot.n_taxels},
         "taxel_layout": {"sha256": "0" * 64},
         "control": {"dt_s": 0.025, "rate_hz": 40.0, "f_safe_N": 15.0},
         "image_size": [image_size, image_size] if image_size else None,

@@ -23,7 +23,7 @@ path in closed loop and keeps the force flags of what really happened.
 Examples:
     >>> from tactic.envs import make
     >>> env = make("maze", seed=0, images=False)
-    >>> env.set_seed(3); _ = env.reset()
+    >>> _ = env.set_seed(3); _ = env.reset()
     >>> res = plan(env, RRTConfig(mode="contact"), seed=0)
     >>> res.success, res.path.shape[1]
     (True, 7)

@@ -3,12 +3,20 @@
 :class:`SyntheticWindowDataModule` serves the batch format of the real Maze DataModule: a
 TensorDict with batch size (B, T), T = L + H, holding ``keys.RGB`` uint8 (B, T, H, W, 3),
 ``keys.DEPTH`` (B, T, H, W) m, ``keys.PROXIMITY`` (B, T, H, W) in [0, 1], ``keys.TACTILE``
-(B, T, 22) N, ``keys.Q``/``keys.QD`` (B, T, 7) and ``keys.ACTION`` (B, T, 7) rad/s, the action at
-index t executed after observation t. It exposes ``stats`` and ``image_size`` like the real one.
+(B, T, n_taxels) N, ``keys.Q``/``keys.QD`` (B, T, n_dof) and ``keys.ACTION`` (B, T, n_dof) rad/s,
+the action at index t executed after observation t. It exposes ``stats``, ``image_size``,
+``n_dof`` and ``n_taxels`` like the real one. The sizes default to the Kinova Gen3 (7 joints)
+with its 22-taxel skin, the robot of the shipped checkpoints.
 
 The toy world is a deterministic function of the joints, so it is learnable: q integrates
 the actions; the images show a blob whose position and colour follow q; taxel k is pressed
-when joint k mod 7 passes a threshold.
+when joint k mod n_dof passes a threshold.
+
+Examples:
+    >>> from tactic import keys
+    >>> b = synthetic_batch(2, 5, image_size=16, n_dof=6, n_taxels=10)
+    >>> tuple(b.batch_size), tuple(b[keys.TACTILE].shape), tuple(b[keys.ACTION].shape)
+    ((2, 5), (2, 5, 10), (2, 5, 6))
 """
 
 from __future__ import annotations
@@ -22,15 +30,31 @@ from torch.utils.data import DataLoader, Dataset
 
 from tactic import keys
 
+__all__ = [
+    "DT", "GEN3_DOF", "GEN3_TAXELS", "SyntheticWindowDataModule", "quiet_trainer",
+    "synthetic_batch", "tiny_world_model", "window_stats", "write_tiny_dinov3",
+]  # fmt: skip
+
 DT = 0.1  # s, a coarser step than the real 40 Hz so that windows change visibly
+GEN3_DOF = 7  # joints of the Kinova Gen3, the robot of the shipped checkpoints
+GEN3_TAXELS = 22  # taxels of its skin
 
 
 def synthetic_batch(
-    batch: int = 4, steps: int = 11, image_size: int = 16, seed: int = 0, dt: float = DT
+    batch: int = 4,
+    steps: int = 11,
+    image_size: int = 16,
+    seed: int = 0,
+    dt: float = DT,
+    n_dof: int = GEN3_DOF,
+    n_taxels: int = GEN3_TAXELS,
 ) -> TensorDict:
-    """A (batch, steps) TensorDict of toy episodes in the world-model batch format."""
+    """A (batch, steps) TensorDict of toy episodes in the world-model batch format.
+
+    ``dt`` s per step; ``n_dof`` joints (actions rad/s) and ``n_taxels`` taxels (forces, N).
+    """
     g = torch.Generator().manual_seed(seed)
-    n, S = keys.N_DOF, image_size
+    n, S = n_dof, image_size
     q0 = torch.rand(batch, 1, n, generator=g) * 2 - 1  # rad
     # smooth actions: a per-window drift plus small noise, rad/s
     a = 1.5 * torch.randn(batch, 1, n, generator=g) + 0.3 * torch.randn(
@@ -49,10 +73,10 @@ def synthetic_batch(
     col = torch.stack([s2, 1 - s2, torch.full_like(s2, 0.5)], -1)
     rgb = (255 * blob[..., None] * col[..., None, None, :]).round().clamp(0, 255).to(torch.uint8)
     depth = 1.8 - 0.4 * blob  # m
-    # taxel k pressed when joint k mod 7 (sign alternating) passes 0.3 rad; 10 N per 0.1 rad
-    idx = torch.arange(keys.N_TAXELS) % n
-    sign = 1.0 - 2.0 * (torch.arange(keys.N_TAXELS) % 2)
-    force = (100.0 * (sign * q[..., idx] - 0.3)).clamp_min(0.0)  # (B, T, 22) N
+    # taxel k pressed when joint k mod n (sign alternating) passes 0.3 rad; 10 N per 0.1 rad
+    idx = torch.arange(n_taxels) % n
+    sign = 1.0 - 2.0 * (torch.arange(n_taxels) % 2)
+    force = (100.0 * (sign * q[..., idx] - 0.3)).clamp_min(0.0)  # (B, T, n_taxels) N
     near = (force.amax(-1) > 0).float()  # the mask lights the blob when any taxel is pressed
     mask = (blob * (0.3 + 0.7 * near[..., None, None])).clamp(0, 1)
     return TensorDict(
@@ -93,7 +117,7 @@ def _identity(x):
 
 
 class SyntheticWindowDataModule(pl.LightningDataModule):
-    """Toy windows in the world-model batch format, with ``stats`` and ``image_size``.
+    """Toy windows in the world-model batch format, with ``stats``, ``image_size`` and sizes.
 
     Args:
         n_train, n_val: windows per split (validation windows come from other seeds).
@@ -101,6 +125,7 @@ class SyntheticWindowDataModule(pl.LightningDataModule):
         context, horizon: L and H; windows hold T = L + H steps.
         image_size: square images, px.
         seed: generator seed.
+        n_dof, n_taxels: joints and taxels of the toy robot.
     """
 
     def __init__(
@@ -112,13 +137,16 @@ class SyntheticWindowDataModule(pl.LightningDataModule):
         horizon: int = 8,  # H
         image_size: int = 16,
         seed: int = 0,
+        n_dof: int = GEN3_DOF,
+        n_taxels: int = GEN3_TAXELS,
     ) -> None:
         super().__init__()
         self.batch_size, self.context, self.horizon = batch_size, context, horizon
-        self.n_taxels = keys.N_TAXELS
+        self.n_dof, self.n_taxels = n_dof, n_taxels
         T = context + horizon
-        self.train_td = synthetic_batch(n_train, T, image_size, seed)
-        self.val_td = synthetic_batch(n_val, T, image_size, seed + 10_000)
+        sizes = {"n_dof": n_dof, "n_taxels": n_taxels}
+        self.train_td = synthetic_batch(n_train, T, image_size, seed, **sizes)
+        self.val_td = synthetic_batch(n_val, T, image_size, seed + 10_000, **sizes)
         self.stats = window_stats(self.train_td)
         self.image_size = (image_size, image_size)
 
@@ -139,9 +167,9 @@ def write_tiny_dinov3(
     Same files as ``facebook/dinov3-vits16-pretrain-lvd1689m`` (config.json, model.safetensors),
     so it exercises the same loading code as the real weights.
     """
-    from tactic.models.encoders import _import_transformers
+    from tactic.models.encoders import import_transformers
 
-    tf = _import_transformers()
+    tf = import_transformers()
     torch.manual_seed(0)
     cfg = tf.DINOv3ViTConfig(
         hidden_size=hidden, num_hidden_layers=layers, num_attention_heads=2,
@@ -161,11 +189,12 @@ def quiet_trainer(**kw) -> pl.Trainer:
 
 
 def tiny_world_model(dm: SyntheticWindowDataModule, **overrides):
-    """A :attr:`WorldModel.TINY` model with the DataModule's statistics and image size."""
+    """A :attr:`WorldModel.TINY` model with the DataModule's statistics, sizes and image size."""
     from tactic.models.world_model import WorldModel
 
     st = dm.stats
     return WorldModel(
-        **{**WorldModel.TINY, **overrides}, image_size=dm.image_size,
-        action_mean=st["action"]["mean"], action_std=st["action"]["std"], qd_std=st["qd"]["std"],
+        **{**WorldModel.TINY, "n_dof": dm.n_dof, "n_taxels": dm.n_taxels, **overrides},
+        image_size=dm.image_size, action_mean=st["action"]["mean"],
+        action_std=st["action"]["std"], qd_std=st["qd"]["std"],
     )  # fmt: skip

@@ -1,15 +1,16 @@
 """Throughput of data collection and of the training loader (dicts, JSON-able).
 
-python -c "from tactic.data.bench import bench_collect; print(bench_collect())"
-python -c "from tactic.data.bench import bench_loader; print(bench_loader('data/maze_small'))"
+python -c "from tactic.bench.data import bench_collect; print(bench_collect())"
+python -c "from tactic.bench.data import bench_loader; print(bench_loader('data/maze_small'))"
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
-import time
 from pathlib import Path
+
+from tactic.bench.timing import median_ms
 
 
 def bench_collect(
@@ -29,17 +30,18 @@ def bench_collect(
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
-    from tactic.data.collect import Collector, preset
+    from tactic.data.collect import Collector
+    from tactic.data.presets import preset
 
     torch.set_num_threads(1)
     cfg = preset("ci", n_expert=1, n_random=1, image_size=image_size, seed=seed,
                  random_seconds=seconds, expert_seconds=max(seconds, 10.0))  # fmt: skip
     col = Collector(cfg)
+    runs: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        info = col.run(Path(tmp), kind, 0)
-        wall = time.perf_counter() - t0
+        t = median_ms(lambda: col.run(Path(tmp), kind, 0), 1, warmup=0, after=runs.append)
     col.close()
+    info, wall = runs[0], t["median_ms"] / 1e3
     n, t = info["rows"], info["timing"]
     return {
         "kind": kind,
@@ -77,7 +79,7 @@ def bench_loader(
         batch), the settings.
     """
     from tactic.data.datamodule import EpisodeDataModule
-    from tactic.data.testing import make_synthetic_dataset
+    from tactic.testing.data import make_synthetic_dataset
 
     tmp = None
     if root is None:
@@ -90,15 +92,19 @@ def bench_loader(
         it = iter(dm.train_dataloader())
         first = next(it)
         nbytes = sum(v.numel() * v.element_size() for v in first.values(True, True))
-        n = 0
-        t0 = time.perf_counter()
-        for _ in range(batches):
-            try:
-                b = next(it)
-            except StopIteration:
-                break
-            n += b.batch_size[0]
-        dt = time.perf_counter() - t0
+        served: list[int] = []  # windows of each timed batch (0 once the epoch ran out)
+
+        def fetch() -> int:
+            b = next(it, None)
+            return 0 if b is None else b.batch_size[0]
+
+        times: list[float] = []
+        median_ms(fetch, batches, warmup=0, after=served.append, samples=times)
+        n = sum(served)
+        if n == 0:
+            raise ValueError(f"the loader served only one batch of {root}: use a larger dataset")
+        # a call that found the epoch exhausted served nothing: time only the batches
+        dt = sum(t for t, k in zip(times, served, strict=True) if k) / 1e3
     finally:
         if tmp is not None:
             tmp.cleanup()

@@ -1,0 +1,95 @@
+"""Jerk and success of a controller on the Maze over a few seeds, as one JSON line.
+
+Measures the effect of planner changes on the smoothness of the executed joint-velocity
+commands (``tactic.eval.metrics.mean_jerk``, rad/s^3, over the whole episode and excluding
+its first second) together with the success rate and the time to completion of successes:
+
+    OMP_NUM_THREADS=1 python scripts/jerk_sweep.py --controller tactic-k --seeds 0 1 2 3 4 \
+        --steps 400
+    OMP_NUM_THREADS=1 python scripts/jerk_sweep.py --w-smooth 0   # smoothing off (A/B)
+
+``--w-smooth`` overrides ``MPPIConfig.w_smooth`` (cross-replan smoothing) where the code has
+it; it is ignored (and reported as null) on code without the field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import numpy as np
+import torch
+
+
+def episode(controller: str, seed: int, steps: int, w_smooth: float | None) -> dict:
+    """One seeded episode without images; per-episode jerk, success and steps."""
+    from tactic import keys
+    from tactic.envs import make
+    from tactic.eval.metrics import mean_jerk
+    from tactic.planners.controller import make_controller
+    from tactic.planners.mppi import MPPIConfig
+
+    kw = {}
+    if w_smooth is not None:
+        kw["mppi"] = dataclasses.replace(MPPIConfig(), w_smooth=w_smooth)
+    policy = make_controller(controller, **kw)
+    env = make("maze", seed=seed, images=False)
+    env.set_seed(seed)
+    td = env.reset()
+    policy.reset(None)
+    actions, success = [], False
+    for _ in range(steps):
+        td = policy(td)
+        actions.append(td.get("action").detach().double().numpy())
+        td = env.step(td)["next"]
+        if td.get(keys.DONE).item():
+            success = bool(td.get(keys.SUCCESS).item())
+            break
+    env.close()
+    a = np.stack(actions)
+    dt = policy.mppi.cfg.dt
+    skip = int(round(1.0 / dt))
+    return {
+        "seed": seed,
+        "steps": len(a),
+        "success": success,
+        "jerk": mean_jerk(a, dt),
+        "jerk_after_1s": mean_jerk(a[skip:], dt),
+        "jerk_first10": mean_jerk(a[:12], dt),
+    }
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--controller", default="tactic-k")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--w-smooth", type=float, default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    from tactic.planners.mppi import MPPIConfig
+
+    w = args.w_smooth if "w_smooth" in {f.name for f in dataclasses.fields(MPPIConfig)} else None
+    t0 = time.perf_counter()
+    eps = [episode(args.controller, s, args.steps, w) for s in args.seeds]
+    succ = [e for e in eps if e["success"]]
+    out = {
+        "controller": args.controller,
+        "w_smooth": w,
+        "seeds": args.seeds,
+        "max_steps": args.steps,
+        "sr": len(succ) / len(eps),
+        "ttc_steps_successes": float(np.mean([e["steps"] for e in succ])) if succ else None,
+        "jerk_mean": float(np.mean([e["jerk"] for e in eps])),
+        "jerk_after_1s_mean": float(np.mean([e["jerk_after_1s"] for e in eps])),
+        "jerk_first10_mean": float(np.mean([e["jerk_first10"] for e in eps])),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "episodes": eps,
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""The worker pool of ``tactic collect --workers N``: spawned processes, one Collector each.
+
+Workers never outlive the collection that started them:
+
+- SIGINT or SIGTERM of the parent raises :class:`Interrupted` in it (:func:`stop_on_signals`);
+  leaving the pool's context terminates the workers, and the parent logs what finished
+  before it exits;
+- ``kill -9`` of the parent cannot be caught: on Linux each worker asks the kernel to kill it
+  when its parent dies (:func:`die_with_parent`), and on every platform each worker holds the
+  dataset's writers lock (:func:`tactic.data.storage.hold_writer_lock`), so the next
+  collection waits for live orphans instead of racing them for the same episode.
+
+An interrupted episode leaves only a temporary directory, which the next run removes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+from tactic.data.storage import hold_writer_lock
+
+_PR_SET_PDEATHSIG = 1  # prctl option, linux/prctl.h
+
+
+class Interrupted(KeyboardInterrupt):
+    """The collection was stopped by a signal (``signum``: SIGINT or SIGTERM)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def stop_on_signals(signums: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Turn the given signals into :class:`Interrupted` in this (main) thread, then restore.
+
+    Outside the main thread signal handlers cannot be set; there the context does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in signums}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def die_with_parent(parent: int) -> None:
+    """Have the kernel SIGKILL this process when its parent ``parent`` (pid) exits (Linux).
+
+    Exits at once if the parent is already gone. Elsewhere only that check is made; the
+    writers lock then keeps a later collection from racing a live orphan.
+    """
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, f"prctl(PR_SET_PDEATHSIG) failed: {os.strerror(err)}")
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+_WORKER = None  # the Collector of this worker process
+
+
+def init_worker(cfg, controller: Callable | None, root: str, parent: int) -> None:
+    """Pool initializer: tie the worker to its parent, mark it a writer, build its Collector.
+
+    Args:
+        cfg: the :class:`~tactic.data.presets.CollectConfig`.
+        controller: factory ``controller(env)`` of the expert driver's controller, or None.
+        root: dataset directory.
+        parent: pid of the collecting process.
+    """
+    global _WORKER
+    die_with_parent(parent)
+    # the parent handles Ctrl-C (the whole process group receives it) and stops the pool
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    hold_writer_lock(root)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    from tactic.data.collect import Collector
+
+    torch.set_num_threads(1)
+    _WORKER = Collector(cfg, controller=controller)
+
+
+def run_job(job: tuple[str, str, int]) -> dict:
+    """Collect one episode slot ``(root, kind, index)`` in this worker."""
+    root, kind, index = job
+    return _WORKER.run(Path(root), kind, index)
+
+
+def run_pool(
+    cfg,
+    jobs: list[tuple[str, str, int]],
+    workers: int,
+    controller: Callable | None,
+    root: str | Path,
+) -> Iterator[dict]:
+    """Run ``jobs`` on ``workers`` spawned processes; yields each episode's info as it ends.
+
+    Closing the generator early, or an exception in the consumer (e.g. :class:`Interrupted`),
+    terminates the workers.
+    """
+    ctx = mp.get_context("spawn")
+    initargs = (cfg, controller, str(root), os.getpid())
+    with ctx.Pool(min(workers, len(jobs)), initializer=init_worker, initargs=initargs) as pool:
+        yield from pool.imap_unordered(run_job, jobs)
