@@ -59,6 +59,12 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
     p.add_argument(
         "--max-steps", type=positive_int, default=None, help="episode length (default: task's)"
     )
+    p.add_argument(
+        "--skin",
+        default=None,
+        help="skin layout of the task's robot (e.g. kinova-22 for the hardware layout; "
+        "default: the task's)",
+    )
     p.add_argument("--video", action="store_true", help="record the first episode as mp4")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (per worker)")
     p.add_argument(
@@ -141,12 +147,16 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     interrupted = None
     with stop_on_signals():
         try:
+            env_options = {"skin_layout": args.skin} if args.skin else {}
             prepared = prepare_jobs(runs, out, seeds, args.max_steps, ckpts, args.video,
-                                    skip_missing=bool(args.suite))  # fmt: skip
+                                    skip_missing=bool(args.suite),
+                                    env_options=env_options)  # fmt: skip
             jobs, missing = prepared.jobs, prepared.missing
             todo = pending_jobs(jobs, args.overwrite_stale)
         except (FileNotFoundError, StaleResults) as e:
             p.error(str(e))
+        except KeyError as e:  # e.g. an unknown --skin: the registry lists the known ones
+            p.error(str(e.args[0]) if e.args else str(e))
         except Interrupted as e:  # before any episode ran: nothing to summarise
             log.warning("%s while preparing the run; nothing was run", e)
             return e.exit_code

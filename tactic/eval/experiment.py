@@ -65,6 +65,7 @@ def prepare_jobs(
     checkpoints: dict[str, str] | None = None,
     video: bool = False,
     skip_missing: bool = False,
+    env_options: dict | None = None,
 ) -> PreparedRun:
     """Episode jobs for every run and seed, with their provenance.
 
@@ -76,6 +77,7 @@ def prepare_jobs(
         checkpoints: ``make_controller`` checkpoint keywords (``world_model``, ``draft``,
             ``value``, ``self_collision``); each controller gets those it uses.
         video: record the first episode of image-based controllers as mp4.
+        env_options: other keywords of the task's constructor (e.g. ``skin_layout``).
         skip_missing: a controller whose checkpoint is not found, or does not fit the task
             (e.g. a world model trained on another skin), is left out (recorded in
             ``missing``) instead of stopping the run (suites).
@@ -89,6 +91,7 @@ def prepare_jobs(
 
     checkpoints = dict(checkpoints or {})
     env_kwargs = (("max_steps", max_steps),) if max_steps else ()
+    env_kwargs += tuple(sorted((env_options or {}).items()))
     prepared = PreparedRun(jobs=[])
     for task in dict.fromkeys(r.task for r in runs):
         env = make(task, seed=seeds[0], images=False, **dict(env_kwargs))

@@ -13,20 +13,51 @@ import numpy as np
 from tactic.eval.files import atomic_path, write_json_atomic
 
 
+def _num(x, fmt: str = ".1f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and x != x) else format(x, fmt)
+
+
 def markdown_table(rows: dict[str, dict]) -> str:
-    """One line per controller: SR, TTC, FV, jerk, action magnitude (paper's metrics)."""
+    """One line per controller: SR, TTC, both FV counts, jerk (whole and after 1 s), the
+    share of contact force the skin sensed, action magnitude and planning time.
+
+    FV counts steps with any taxel above F_safe (the paper's, what the skin senses); FV-all
+    steps with any link's simulated contact force above F_safe. Jerk in rad/s^3.
+    """
     head = (
-        "| controller | episodes | SR (%) [95% CI] | TTC (s) | FV (steps) | mean jerk (rad/s^3) "
-        "| mean action (rad/s) | plan (ms) |\n|---|---|---|---|---|---|---|---|"
+        "| controller | episodes | SR (%) [95% CI] | TTC (s) | FV (steps) | FV-all (steps) "
+        "| jerk | jerk after 1 s | sensed force (%) | mean action (rad/s) | plan (ms) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for name, s in rows.items():
+        sensed = s.get("sensed_share")
         lines.append(
             f"| {name} | {s['episodes']} | {s['sr']:.1f} [{s['sr_ci95'][0]:.0f}, "
-            f"{s['sr_ci95'][1]:.0f}] | {s['ttc_mean']:.1f} ± {s['ttc_std']:.1f} | "
-            f"{s['fv_mean']:.1f} ± {s['fv_std']:.1f} | {s['jerk_mean']:.2f} ± {s['jerk_std']:.2f} "
-            f"| {s['action_mag_mean']:.2f} | {s['plan_ms_median']:.1f} |"
+            f"{s['sr_ci95'][1]:.0f}] | {_num(s['ttc_mean'])} ± {_num(s['ttc_std'])} | "
+            f"{s['fv_mean']:.1f} ± {s['fv_std']:.1f} | {_num(s.get('fv_all_mean'))} | "
+            f"{s['jerk_mean']:.1f} | {_num(s.get('jerk_after_1s_mean'))} | "
+            f"{_num(None if sensed is None else 100 * sensed, '.0f')} | "
+            f"{s['action_mag_mean']:.2f} | {_num(s['plan_ms_median'])} |"
         )
+    return "\n".join(lines)
+
+
+def link_share_table(rows: dict[str, dict]) -> str:
+    """Per controller, where the contact force went: share of the impulse per link (%) and,
+    in parentheses, the fraction of that link's force a pad sensed (%)."""
+    links = list(dict.fromkeys(n for s in rows.values() for n in s.get("link_shares", {})))
+    if not links:
+        return ""
+    head = "| controller | " + " | ".join(links) + " |\n|---|" + "---|" * len(links)
+    lines = [head]
+    for name, s in rows.items():
+        sh = s.get("link_shares", {})
+        cells = [
+            f"{100 * sh[n]['share']:.0f} ({100 * sh[n]['sensed_fraction']:.0f})" if n in sh else ""
+            for n in links
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

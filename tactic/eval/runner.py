@@ -18,7 +18,12 @@ import numpy as np
 import torch
 
 from tactic import keys
-from tactic.eval.metrics import force_violations, mean_action_magnitude, mean_jerk
+from tactic.eval.metrics import (
+    force_violations,
+    link_force_violations,
+    mean_action_magnitude,
+    mean_jerk,
+)
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +44,10 @@ class EpisodeTrace:
     goal_dist: list = field(default_factory=list)  # m
     unsensed: list = field(default_factory=list)  # N
     plan_ms: list = field(default_factory=list)
+    # (n_links, 2) N per step: arm-vs-world normal contact force per arm body from the
+    # simulator, split into (sensed by a pad, unsensed); empty for envs without a skin model
+    link_force: list = field(default_factory=list)
+    link_names: tuple = ()
     frames: list = field(default_factory=list)  # RGB frames, when recorded
     success: bool = False
     steps: int = 0
@@ -51,6 +60,9 @@ class EpisodeTrace:
             "actions": np.asarray(self.actions, dtype=np.float32).reshape(-1, self.n_dof),
             "goal_dist": np.asarray(self.goal_dist, dtype=np.float32),
             "unsensed": np.asarray(self.unsensed, dtype=np.float32),
+            "link_force": np.asarray(self.link_force, dtype=np.float32).reshape(
+                -1, len(self.link_names), 2
+            ),
         }
 
 
@@ -62,6 +74,9 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
     goal = env.goal_observation() if controller.needs_goal_observation else None
     controller.reset(goal_observation=goal)
     tr = EpisodeTrace(seed=seed, n_taxels=task.n_taxels, n_dof=task.n_dof)
+    skin = getattr(env, "skin", None)
+    arm = np.flatnonzero(skin.is_robot) if skin is not None else np.zeros(0, dtype=int)
+    tr.link_names = tuple(env.model.body(int(b)).name for b in arm)
     while True:
         t = time.perf_counter()
         controller(td)
@@ -71,6 +86,8 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
         tr.forces.append(out.get(keys.TACTILE).cpu().numpy())
         tr.goal_dist.append(float(out.get(keys.GOAL_DIST)))
         tr.unsensed.append(float(out.get(keys.UNSENSED_FORCE)))
+        if len(arm):
+            tr.link_force.append(skin.body_force[arm].copy())
         if record_frames and keys.RGB in out.keys(True):
             tr.frames.append(out.get(keys.RGB).cpu().numpy())
         tr.steps += 1
@@ -88,18 +105,31 @@ def episode_record(tr: EpisodeTrace, dt: float, f_safe: float) -> dict:
     step.
     """
     a = tr.arrays()
+    per_link = a["link_force"].astype(np.float64).sum(0)  # (n_links, 2) N summed over steps
+    total = float(per_link.sum())
+    skip = round(1.0 / dt)  # the first second: the start from rest
     return {
         "seed": tr.seed,
         "success": tr.success,
         "steps": tr.steps,
         "ttc_s": tr.steps * dt if tr.success else None,
         "fv": force_violations(a["forces"], f_safe),
+        "fv_all": link_force_violations(a["link_force"], f_safe),
         "jerk": mean_jerk(a["actions"], dt),
+        "jerk_after_1s": mean_jerk(a["actions"][skip:], dt),
         "action_mag": mean_action_magnitude(a["actions"]),
         "max_force": float(a["forces"].max()) if len(a["forces"]) else 0.0,
         "max_unsensed": float(a["unsensed"].max()) if len(a["unsensed"]) else 0.0,
         "final_goal_dist": float(a["goal_dist"][-1]) if len(a["goal_dist"]) else None,
         "plan_ms_median": float(np.median(tr.plan_ms)) if tr.plan_ms else None,
+        "contact_force_Ns": total * dt,  # N s: the impulse of all arm contact
+        "sensed_share": float(per_link[:, 0].sum() / total) if total > 0 else None,
+        # N s per link that carried force: [sensed, unsensed] (pooled by summarize)
+        "link_force_Ns": {
+            n: [float(s * dt), float(u * dt)]
+            for n, (s, u) in zip(tr.link_names, per_link, strict=True)
+            if s + u > 0
+        },
     }
 
 

@@ -112,7 +112,7 @@ def suite_report(
         argv: the command's arguments (quoted in the report).
         base_task: the run's ``--task``.
     """
-    from tactic.eval.report import markdown_table
+    from tactic.eval.report import link_share_table, markdown_table
 
     lines = [f"# {suite}", "", "Command: `tactic eval " + " ".join(argv or []) + "`", ""]
     for table in SUITES.make(suite):
@@ -122,6 +122,15 @@ def suite_report(
         have = {n: summary[n] for n in labels if n in summary}
         if have:
             lines += [markdown_table(have), ""]
+            shares = link_share_table(have)
+            if shares:
+                lines += [
+                    "Where the contact force went: % of the arm's contact impulse per link "
+                    "(in parentheses, % of that link's force a pad sensed).",
+                    "",
+                    shares,
+                    "",
+                ]
         for n in labels:
             if n in missing:
                 lines += [f"- **{n} not run**: {missing[n]}"]
