@@ -15,63 +15,17 @@ An interrupted episode leaves only a temporary directory, which the next run rem
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import multiprocessing as mp
 import os
 import signal
-import sys
-import threading
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from tactic.data.storage import hold_writer_lock
+from tactic.signals import Interrupted, die_with_parent, stop_on_signals
 
-_PR_SET_PDEATHSIG = 1  # prctl option, linux/prctl.h
-
-
-class Interrupted(KeyboardInterrupt):
-    """The collection was stopped by a signal (``signum``: SIGINT or SIGTERM)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-@contextlib.contextmanager
-def stop_on_signals(signums: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
-    """Turn the given signals into :class:`Interrupted` in this (main) thread, then restore.
-
-    Outside the main thread signal handlers cannot be set; there the context does nothing.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise Interrupted(signum)
-
-    old = {s: signal.signal(s, handler) for s in signums}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-def die_with_parent(parent: int) -> None:
-    """Have the kernel SIGKILL this process when its parent ``parent`` (pid) exits (Linux).
-
-    Exits at once if the parent is already gone. Elsewhere only that check is made; the
-    writers lock then keeps a later collection from racing a live orphan.
-    """
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
-            err = ctypes.get_errno()
-            raise OSError(err, f"prctl(PR_SET_PDEATHSIG) failed: {os.strerror(err)}")
-    if os.getppid() != parent:
-        os._exit(1)
+__all__ = ["Interrupted", "die_with_parent", "init_worker", "run_job", "run_pool",
+           "stop_on_signals"]  # fmt: skip
 
 
 _WORKER = None  # the Collector of this worker process

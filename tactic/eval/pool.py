@@ -14,7 +14,6 @@ result back to the parent as it comes. The pool is made to be interrupted:
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import queue
@@ -22,60 +21,22 @@ import signal
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from typing import Any
+
+from tactic.signals import Interrupted, die_with_parent, stop_on_signals
 
 log = logging.getLogger(__name__)
 
 _WATCH_S = 0.5  # s, how often a worker checks that its parent is alive
 
 
-class Interrupted(Exception):
-    """The run was stopped by a signal; ``signum`` says which (``signal.SIGINT``...)."""
-
-    def __init__(self, signum: int) -> None:
-        self.signum = int(signum)
-        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
-
-    @property
-    def exit_code(self) -> int:
-        """The shell's convention for a process ended by a signal: 128 + signum."""
-        return 128 + self.signum
-
-
-@contextlib.contextmanager
-def stop_on_signals(signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
-    """Raise :class:`Interrupted` in this (main) thread on any of ``signals`` in the block.
-
-    Outside the main thread signal handlers cannot be set; the block then runs unchanged.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise Interrupted(signum)
-
-    old = {s: signal.signal(s, handler) for s in signals}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-def _exit_with_parent(parent: int) -> None:
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(_WATCH_S)
-        os._exit(1)  # orphaned: the parent was killed without stopping us
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+__all__ = ["Interrupted", "run_pool", "stop_on_signals"]
 
 
 def _worker(fn, initializer, initargs, tasks, results, parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _exit_with_parent(parent)
+    die_with_parent(parent, _WATCH_S)
     if initializer is not None:
         initializer(*initargs)
     while True:
