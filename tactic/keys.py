@@ -19,9 +19,6 @@ id    name        meaning
 
 from __future__ import annotations
 
-N_TAXELS = 22  # N_s, taxels of the Gen3 skin
-N_DOF = 7  # n, arm degrees of freedom
-
 # segmentation class ids
 BACKGROUND = 0
 ROBOT = 1
@@ -35,9 +32,9 @@ RGB = (OBS, "rgb")  # uint8 (H, W, 3)
 DEPTH = (OBS, "depth")  # float32 (H, W), metres along the optical axis
 SEGMENTATION = (OBS, "segmentation")  # int64 (H, W), ids above
 PROXIMITY = (OBS, "proximity")  # float32 (H, W) in [0, 1], proximity mask M_t
-TACTILE = (OBS, "tactile")  # float32 (22,), taxel normal forces in Newtons
-Q = (OBS, "q")  # float32 (7,), joint positions in rad
-QD = (OBS, "qd")  # float32 (7,), joint velocities in rad/s
+TACTILE = (OBS, "tactile")  # float32 (N_s,), taxel normal forces in Newtons (N_s: the skin's)
+Q = (OBS, "q")  # float32 (n,), joint positions in rad (n: the robot's joints)
+QD = (OBS, "qd")  # float32 (n,), joint velocities in rad/s
 EE_POS = (OBS, "ee_pos")  # float32 (3,), end-effector position in the base frame, m
 EE_QUAT = (OBS, "ee_quat")  # float32 (4,), end-effector orientation, (w, x, y, z)
 
@@ -45,10 +42,10 @@ EE_QUAT = (OBS, "ee_quat")  # float32 (4,), end-effector orientation, (w, x, y, 
 GOAL = "goal"
 GOAL_POS = (GOAL, "ee_pos")  # float32 (3,), target end-effector position, m
 GOAL_QUAT = (GOAL, "ee_quat")  # float32 (4,), target end-effector orientation (w, x, y, z)
-GOAL_Q = (GOAL, "q")  # float32 (7,), a joint configuration reaching the target (IK)
+GOAL_Q = (GOAL, "q")  # float32 (n,), a joint configuration reaching the target (IK)
 
 # action
-ACTION = "action"  # float32 (7,), commanded joint velocity in rad/s
+ACTION = "action"  # float32 (n,), commanded joint velocity in rad/s
 
 # per-step outcome (written under "next" by EnvBase.step)
 REWARD = "reward"  # float32 (1,)

@@ -5,6 +5,8 @@ tactic bench env                   # Maze step with and without images
 tactic bench kinematics --device cuda --batch 1000 30
 tactic bench planner               # TACTIC-K planning step, and peers side by side
 tactic bench controller --controller tactic --all-full
+tactic bench world-model-gates     # can the world model help the planner? (docs/world_model.md)
+tactic bench world-model-gates --controller tactic-notac --seeds 0 1 --states 40
 """
 
 from __future__ import annotations
@@ -59,6 +61,23 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("env", help="Maze environment step")
     e.add_argument("--steps", type=positive_int, default=100)
     e.add_argument("--image-size", type=positive_int, default=64)
+    g = sub.add_parser(
+        "world-model-gates",
+        help="action sensitivity and ranking signal of a controller's world model",
+        description="Closed-loop planning states, the planner's candidate batches scored by "
+        "the model and replayed in the simulator (see docs/world_model.md).",
+    )
+    g.add_argument("--controller", default="tactic")
+    g.add_argument("--task", default="maze-v0", help="the shipped models' task (default)")
+    g.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    g.add_argument("--states", type=positive_int, default=200, help="planning states in all")
+    g.add_argument(
+        "--candidates", type=positive_int, default=20, help="candidates replayed per state"
+    )
+    g.add_argument("--every", type=positive_int, default=2, help="record every k-th step")
+    g.add_argument("--image-size", type=positive_int, default=64)
+    g.add_argument("--no-progress", action="store_true")
+    add_checkpoint_options(g)
     args = p.parse_args(argv)
     if args.what == "kinematics":
         from tactic.bench.kinematics import bench_kinematics
@@ -76,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
             res["peers"] = bench_peers(sizes, peer_repeats, args.steps, trials=args.trials)
     elif args.what == "controller":
         res = _controller(p, args)
+    elif args.what == "world-model-gates":
+        res = _gates(p, args)
     else:
         from tactic.bench.env import bench_env
 
@@ -110,3 +131,32 @@ def _controller(p: VerbParser, args) -> dict:
                 args.controller, args.steps, task=args.task, hybrid=full, **kw
             )
     return res
+
+
+def _gates(p: VerbParser, args) -> dict:
+    from tactic.bench.gates import bench_gates
+    from tactic.cli.options import CHECKPOINT_OPTIONS
+    from tactic.eval.experiment import unused_checkpoints
+    from tactic.planners.controller import CONTROLLERS
+
+    if args.controller not in CONTROLLERS:
+        p.error(f"unknown controller {args.controller!r}; known: {sorted(CONTROLLERS)}")
+    try:
+        kw = checkpoint_kwargs(args)
+    except (OSError, ValueError) as e:
+        p.error(str(e))
+    unused = unused_checkpoints([args.controller], kw)
+    if unused:
+        p.error(f"{args.controller} takes no {', '.join(CHECKPOINT_OPTIONS[k][0] for k in unused)}")
+    with checkpoint_dir(args.checkpoints):
+        return bench_gates(
+            args.controller,
+            task=args.task,
+            seeds=args.seeds,
+            states=args.states,
+            candidates=args.candidates,
+            every=args.every,
+            image_size=args.image_size,
+            progress=not args.no_progress,
+            **kw,
+        )

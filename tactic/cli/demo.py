@@ -1,4 +1,8 @@
-"""``tactic demo``: the full TACTIC controller in a few seeded Maze episodes.
+"""``tactic demo``: the full TACTIC controller in a few seeded episodes of ``maze-v0``.
+
+The shipped checkpoints were trained on the original Maze (``maze-v0``, 22-pad hardware
+skin), so the demo runs there; the redesigned ``maze`` (168-pad simulated skin) needs models
+trained on its data (``tactic collect``, ``tactic fit``).
 
     tactic demo                      # 2 episodes, shipped checkpoints, outputs in demo/
     tactic demo --episodes 5 --out /tmp/demo --controller tactic-k

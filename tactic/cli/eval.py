@@ -153,8 +153,8 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
                                     env_options=env_options)  # fmt: skip
             jobs, missing = prepared.jobs, prepared.missing
             todo = pending_jobs(jobs, args.overwrite_stale)
-        except (FileNotFoundError, StaleResults) as e:
-            p.error(str(e))
+        except (FileNotFoundError, StaleResults, ValueError) as e:  # ValueError: a model
+            p.error(str(e))  # made for another task (skin), an option out of range
         except KeyError as e:  # e.g. an unknown --skin: the registry lists the known ones
             p.error(str(e.args[0]) if e.args else str(e))
         except Interrupted as e:  # before any episode ran: nothing to summarise

@@ -114,7 +114,7 @@ def fit_k_spr(
 
     Args:
         episodes: (rows,) TensorDicts with ``keys.Q`` and ``keys.TACTILE``.
-        robot: kinematics (``load_robot("kinova3")`` in float64 when None).
+        robot: kinematics (``load_robot()`` in float64 when None).
         f_min: N, contact onset threshold (the planner's ``f_min``).
         max_len: rows, a run is cut after this many rows (2 s at 40 Hz).
         min_len: rows, shorter runs are ignored.
@@ -128,7 +128,7 @@ def fit_k_spr(
     from tactic.calibration import compression_from_trajectory, fit_spring_stiffness
     from tactic.robots import load_robot
 
-    robot = robot or load_robot("kinova3")
+    robot = robot or load_robot()
     comp, force, off = [], [], []
     n_seg = 0
     for td in episodes:

@@ -1,21 +1,27 @@
 """The 3D Maze: reach a target end-effector pose through a field of vertical poles.
 
-Layout distribution (per seed, all in the robot base frame, metres / radians):
+Two layout generators (``MazeConfig.layout``; parameters and reasons in docs/tasks.md):
 
-- Poles: a 3 x 4 grid, rows at x = 0.30, 0.40, 0.50 and columns at y = -0.18, -0.06, 0.06,
-  0.18, each pole jittered uniformly by +-``jitter`` in x and y; each pole is dropped
-  (parked far away) with probability ``p_drop``. The gap between neighbouring poles (about
-  0.08 m) is narrower than the Gen3's links (about 0.09 m across), so the arm must push
-  between poles: whole-arm contact is needed for most layouts.
-- Goal: a configuration ``q_goal = q_goal_nominal + U(-goal_spread, goal_spread)`` per joint
-  that reaches over the field; the target pose is its forward kinematics (so it is always
-  reachable and an IK solution is known). Poles that would cut deep into the arm at
-  ``q_goal`` are pushed sideways until the penetration is below ``goal_clearance``, and
-  poles touching the arm at ``q_start`` until it starts free of contact.
-- Start: ``q_start = q_start_nominal + U(-start_spread, start_spread)`` with the hand on the
-  near side of the field.
-- Dynamic variant: the four poles nearest the field centre translate along y with a
-  triangle wave of amplitude 3 cm at 1 cm/s (the paper's real maze), random phase per pole.
+- ``"v1"``, the task ``maze`` (default): the goal's base joint is turned 25-45 degrees to a
+  random side, so the straight joint-space path sweeps the forearm and wrists across the
+  pole rows; one *blocker* is placed where a distal link passes on that path (rigid with
+  probability 0.7, else stiff); the v0 grid fills the rest (no drops), each grid pole stiff
+  with probability 0.2, else compliant. Poles of three stiffnesses (5000 / 400 / 40 N m/rad)
+  and colours (near black to red). 14 poles, 60 s episodes, the 168-pad simulated skin.
+  Dynamic variant: the blocker and the three poles nearest to it move along y, 5 cm at
+  2 cm/s.
+- ``"v0"``, the task ``maze-v0`` (the original, unchanged): a 3 x 4 grid, rows at x = 0.30,
+  0.40, 0.50 and columns at y = -0.18, -0.06, 0.06, 0.18, each pole jittered by +-``jitter``
+  and dropped with probability ``p_drop``; one stiffness (60 N m/rad); 30 s episodes; the
+  22-pad hardware skin. Dynamic variant: the four poles nearest the field centre move along
+  y, 3 cm at 1 cm/s (the paper's real maze).
+
+In both, the goal is a configuration ``q_goal = q_goal_nominal + U(-goal_spread,
+goal_spread)`` per joint whose forward kinematics is the target pose (so it is reachable and
+an IK solution is known); poles that would cut into the arm at ``q_goal`` by more than
+``goal_clearance`` are pushed sideways (never a blocker), and poles touching the arm at
+``q_start = q_start_nominal + U(-start_spread, start_spread)`` until it starts free of
+contact.
 
 Episode end: success when the end-effector is within ``success_pos`` metres and
 ``success_rot`` radians (geodesic angle) of the target, or truncation after

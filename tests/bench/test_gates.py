@@ -1,0 +1,139 @@
+"""World-model gates (tactic.bench.gates): exact simulator replay, the statistics, and the
+gates' pipeline on a kinematic controller (fast) and, marked slow, the shipped model."""
+
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+from tensordict import TensorDict
+
+from tactic import keys
+from tactic.bench import gates
+
+
+@pytest.fixture(scope="module")
+def env():
+    from tactic.envs import make
+
+    e = make("maze-v0", seed=3, images=False)
+    yield e
+    e.close()
+
+
+def _advance(env, actions):
+    obs = []
+    for u in actions:
+        td = env._step(TensorDict({keys.ACTION: u}, []))
+        obs.append(torch.cat([td.get(keys.Q), td.get(keys.QD), td.get(keys.TACTILE)]))
+    return torch.stack(obs)
+
+
+def _actions(seed, n=8, scale=0.4):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.rand(n, 7, generator=g) * 2 - 1) * scale
+
+
+def test_replay_is_exact_and_leaves_the_episode_as_it_was(env):
+    env.set_seed(3)
+    env.reset()
+    _advance(env, _actions(0))  # somewhere inside an episode, the arm moving
+    snap = gates.SimSnapshot.take(env)
+    cand = _actions(1)
+    first = gates.replay(env, cand, snap)
+    assert first == gates.replay(env, cand, snap)  # the same candidate, the same outcome
+    assert first != gates.replay(env, _actions(2), snap)
+    # the episode continues exactly as if no candidate had been replayed
+    after_replays = _advance(env, _actions(5))
+    snap.restore(env)
+    plain = _advance(env, _actions(5))
+    assert torch.equal(after_replays, plain)
+    # and the outcome is what stepping the env itself gives
+    snap.restore(env)
+    _advance(env, cand)
+    assert env.goal_error()[0] == first["goal_dist"]
+
+
+def test_rank_statistics_match_scipy():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=40)
+    b = a + rng.normal(size=40)
+    a[[3, 7, 9]] = a[0]  # ties get average ranks
+    b[[1, 2]] = b[5]
+    np.testing.assert_allclose(gates.rankdata(a), stats.rankdata(a))
+    assert gates.spearman(a, b) == pytest.approx(stats.spearmanr(a, b).statistic, abs=1e-12)
+    assert np.isnan(gates.spearman(np.ones(5), np.arange(5.0)))
+    s = gates.summarize([1.0, 0.5, float("nan"), -0.5])
+    assert s["n"] == 3 and s["n_undefined"] == 1 and s["mean"] == pytest.approx(1 / 3)
+    assert s["frac_positive"] == pytest.approx(2 / 3) and s["ci95"][0] < s["mean"]
+
+
+def test_spread_and_error_helpers():
+    z = torch.tensor([[0.0, 1.0], [2.0, 1.0]])
+    assert gates.candidate_spread(z) == pytest.approx(float(torch.tensor([0.0, 2.0]).std()) / 2)
+    err = gates.latent_rms(torch.zeros(3, 4), torch.full((3, 4), 2.0))
+    assert torch.allclose(err, torch.full((3,), 2.0))
+
+
+@pytest.fixture(scope="module")
+def kinematic_episode(env):
+    """Two recorded planning states of TACTIC-K (12 candidates) in one closed loop."""
+    from tactic.planners.controller import make_controller
+    from tactic.planners.mppi import MPPIConfig
+
+    ctrl = make_controller("tactic-k", task=env.task, mppi=MPPIConfig(n_particles=12))
+    ep = gates.record_states(env, ctrl, seed=3, n_states=2, every=3, start=2)
+    return ctrl, ep
+
+
+def test_recording_draws_the_planners_batch_and_does_not_disturb_it(env, kinematic_episode):
+    from tactic.planners.controller import make_controller
+    from tactic.planners.mppi import MPPIConfig
+
+    ctrl, ep = kinematic_episode
+    assert [s.step for s in ep.states] == [2, 5]
+    assert len(ep.actions) == 5 + ctrl.mppi.cfg.horizon  # the last state's horizon of truth
+    s = ep.states[0]
+    assert s.candidates.shape == (12, 8, 7)
+    assert {"full/ee_pos", "full/total"} <= set(s.scores)  # F_k alone: one fidelity
+    assert all(v.shape == (12,) for v in s.scores.values())
+    # the same closed loop without recording executes the same actions
+    plain = make_controller("tactic-k", task=env.task, mppi=MPPIConfig(n_particles=12))
+    env.set_seed(3)
+    td = env.reset()
+    plain.reset()
+    for a in ep.actions:
+        td = plain(td)
+        assert torch.equal(td.get(keys.ACTION), a)
+        td = env.step(td)["next"]
+
+
+def test_a_model_whose_cost_is_the_outcome_passes_the_ranking_gate(env, kinematic_episode):
+    _, ep = kinematic_episode
+    # the env is still on this episode's layout and goal (seed 3)
+    scores = []
+    for s in ep.states:  # an oracle: every candidate's true goal distance as its cost
+        oracle = [gates.replay(env, u, s.snapshot)["goal_dist"] for u in s.candidates]
+        scores.append({"oracle": torch.tensor(oracle), "minus": -torch.tensor(oracle)})
+    outcomes = gates.replay_outcomes(env, ep, 6, torch.Generator().manual_seed(0))
+    assert all(len(o["idx"]) == 6 for o in outcomes)
+    r = gates.ranking_signal(scores, outcomes, outcome_keys=("goal_dist",))
+    assert r["oracle"]["goal_dist"]["mean"] == pytest.approx(1.0)
+    assert r["minus"]["goal_dist"]["mean"] == pytest.approx(-1.0)
+
+
+def test_cli_refuses_an_unknown_controller(capsys):
+    from tactic.cli.bench import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["world-model-gates", "--controller", "nope"])
+    assert e.value.code == 2 and "known:" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_gates_of_the_shipped_model_at_a_tiny_size():
+    r = gates.bench_gates("tactic", seeds=(0,), states=2, candidates=3, progress=False)
+    assert r["states"] == 2 and r["replayed_per_state"] == 3
+    sens = r["sensitivity"]["full"]
+    assert sens["latent_spread"] > 0 and sens["latent_error"] > 0
+    assert set(r["errors"]["latent_rms_error"]) == {"step_1", "step_2", "step_4", "step_8"}
+    assert "full/goal" in r["ranking"] and "draft/goal" in r["ranking"]
