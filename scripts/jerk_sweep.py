@@ -23,7 +23,9 @@ import numpy as np
 import torch
 
 
-def episode(controller: str, seed: int, steps: int, w_smooth: float | None) -> dict:
+def episode(
+    controller: str, seed: int, steps: int, w_smooth: float | None, task: str = "maze"
+) -> dict:
     """One seeded episode without images; per-episode jerk, success and steps."""
     from tactic import keys
     from tactic.envs import make
@@ -34,8 +36,8 @@ def episode(controller: str, seed: int, steps: int, w_smooth: float | None) -> d
     kw = {}
     if w_smooth is not None:
         kw["mppi"] = dataclasses.replace(MPPIConfig(), w_smooth=w_smooth)
-    policy = make_controller(controller, **kw)
-    env = make("maze", seed=seed, images=False)
+    env = make(task, seed=seed, images=False)
+    policy = make_controller(controller, task=env.task, **kw)
     env.set_seed(seed)
     td = env.reset()
     policy.reset(None)
@@ -64,6 +66,7 @@ def episode(controller: str, seed: int, steps: int, w_smooth: float | None) -> d
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--controller", default="tactic-k")
+    ap.add_argument("--task", default="maze")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--w-smooth", type=float, default=None)
@@ -73,10 +76,11 @@ def main(argv=None) -> None:
 
     w = args.w_smooth if "w_smooth" in {f.name for f in dataclasses.fields(MPPIConfig)} else None
     t0 = time.perf_counter()
-    eps = [episode(args.controller, s, args.steps, w) for s in args.seeds]
+    eps = [episode(args.controller, s, args.steps, w, args.task) for s in args.seeds]
     succ = [e for e in eps if e["success"]]
     out = {
         "controller": args.controller,
+        "task": args.task,
         "w_smooth": w,
         "seeds": args.seeds,
         "max_steps": args.steps,

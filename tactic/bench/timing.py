@@ -96,7 +96,13 @@ def timed(stats: dict[str, float], name: str) -> Iterator[None]:
         ['sample_ms']
     """
     key = f"{name}_ms"
-    with torch.profiler.record_function(name):
+    # the profiler range costs ~20 us even with no profiler running: only open it under one
+    scope = (
+        torch.profiler.record_function(name)
+        if torch._C._autograd._profiler_enabled()
+        else contextlib.nullcontext()
+    )
+    with scope:
         t = time.perf_counter()
         try:
             yield

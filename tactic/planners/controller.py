@@ -82,6 +82,45 @@ MAZE_GOAL_KEYS = (keys.GOAL_POS, keys.GOAL_QUAT)
 _CHECKED_OBS = (keys.QD, keys.DEPTH, keys.PROXIMITY)
 
 
+@dataclasses.dataclass
+class SubgoalSchedule:
+    """An ordered subgoal sequence and its active index (paper, "Progress Variables and
+    Subgoals"): the index advances when the progress predicted from the newest latent is
+    within ``delta`` of the active subgoal's, ``||xi_t - xi_g^(g)|| <= delta_xi``.
+
+    Attributes:
+        progress: (G, d_g) the subgoals' progress variables xi_g^(1..G).
+        observations: G goal observations (each embedded into the latent goal when active).
+        delta: delta_xi, the switching threshold (task units of xi).
+        predict: progress heads, latent (d_z,) -> xi (d_g,), e.g.
+            ``GoalConditionedIQL.predict_progress``.
+        index: the active subgoal g.
+    """
+
+    progress: torch.Tensor
+    observations: list
+    delta: float
+    predict: Callable[[torch.Tensor], torch.Tensor]
+    index: int = 0
+
+    def __post_init__(self) -> None:
+        if len(self.observations) != len(self.progress) or len(self.progress) == 0:
+            raise ValueError(
+                f"{len(self.progress)} subgoal progress values but {len(self.observations)} "
+                "goal observations: give one observation per subgoal"
+            )
+
+    def update(self, z: torch.Tensor) -> bool:
+        """Advance on latent ``z`` (d_z,); returns whether the active subgoal changed."""
+        from tactic.models.value import advance_subgoal
+
+        with torch.no_grad():
+            xi = self.predict(z).reshape(-1).to(self.progress)
+        g = advance_subgoal(xi, self.progress, self.index, self.delta)
+        changed, self.index = g != self.index, g
+        return changed
+
+
 class PlannerModule(TensorDictModuleBase):
     """Receding-horizon wrapper of :class:`MPPI` with torchrl module semantics.
 
@@ -118,20 +157,35 @@ class PlannerModule(TensorDictModuleBase):
         self._checked = list(dict.fromkeys([*self._sizes, *self.goal_keys, *_CHECKED_OBS]))
         self._queue: list[torch.Tensor] = []
         self._last: torch.Tensor | None = None
+        self.subgoals: SubgoalSchedule | None = None
 
     @property
     def needs_goal_observation(self) -> bool:
         """Whether :meth:`reset` wants the goal observation (latent goal cost)."""
         return is_latent(self.mppi.model)
 
-    def reset(self, goal_observation: TensorDictBase | None = None) -> None:
-        """Start an episode: clear the plan, the latent history, and set the goal."""
+    def reset(
+        self,
+        goal_observation: TensorDictBase | None = None,
+        subgoals: SubgoalSchedule | None = None,
+    ) -> None:
+        """Start an episode: clear the plan, the latent history, and set the goal.
+
+        With ``subgoals`` (long-horizon tasks) the latent goal is the active subgoal's
+        observation instead, switched as the predicted progress reaches each subgoal.
+        """
         self.mppi.reset()
         self._queue, self._last = [], None
+        self.subgoals = subgoals
         model = self.mppi.model
+        if subgoals is not None and not is_latent(model):
+            raise ValueError("subgoals need a latent rollout model (a latent goal to switch)")
         if is_latent(model):
             model.reset()
-            if goal_observation is not None:
+            if subgoals is not None:
+                subgoals.index = 0
+                model.set_goal(subgoals.observations[0])
+            elif goal_observation is not None:
                 model.set_goal(goal_observation)
 
     def check_inputs(self, tensordict: TensorDictBase) -> None:
@@ -175,6 +229,9 @@ class PlannerModule(TensorDictModuleBase):
         model = self.mppi.model
         if is_latent(model):  # every observation enters the context
             model.observe(tensordict.select(keys.OBS), self._last)
+            if self.subgoals is not None and self.subgoals.update(model.latest_latent()):
+                model.set_goal(self.subgoals.observations[self.subgoals.index])
+                self._queue = []  # replan for the new subgoal
         if not self._queue:
             self._queue = list(self.mppi.step(tensordict).unbind(0))
         action = self._queue.pop(0).to(torch.float32)

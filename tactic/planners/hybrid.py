@@ -115,6 +115,12 @@ class HybridRollout:
         """Encode the goal observation into z_g."""
         self.z_goal = self.world.encode(goal_obs.unsqueeze(0))[0].to(self.robot.q_min)
 
+    def latest_latent(self) -> torch.Tensor:
+        """(d_z,) the latent of the newest observation in the context."""
+        if not self.z_hist:
+            raise RuntimeError("call observe(obs) before asking for the latest latent")
+        return self.z_hist[-1]
+
     @torch.no_grad()
     def observe(self, obs: TensorDictBase, last_action: torch.Tensor | None = None) -> None:
         """Push the newest observation (and the action that led to it) into the context.

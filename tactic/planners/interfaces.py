@@ -74,6 +74,10 @@ class LatentRolloutModel(RolloutModel, Protocol):
         """Encode the goal observation (batch ``()``) into the latent goal."""
         ...
 
+    def latest_latent(self) -> torch.Tensor:
+        """(d_z,) the latent of the newest observed observation (progress heads read it)."""
+        ...
+
     def reset(self) -> None:
         """Forget the context and the goal (episode start)."""
         ...

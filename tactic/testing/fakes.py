@@ -92,6 +92,10 @@ class RecordingLatentModel(JointIntegrator):
         self.calls_by_name["set_goal"] += 1
         self.goal = goal_obs
 
+    def latest_latent(self) -> torch.Tensor:
+        """The newest observation's joint positions stand in for its latent."""
+        return self.observed[-1].get(keys.Q)
+
     def reset(self) -> None:
         self.calls_by_name["reset"] += 1
         self.goal = None

@@ -105,3 +105,20 @@ def test_bench_cli_controller_takes_the_checkpoint_options(capsys, tmp_path):
     res = json.loads(capsys.readouterr().out)
     assert res["benchmark"] == "controller"
     assert res["results"]["two_fidelity"]["controller"] == "tactic-k"
+
+
+def test_timed_adds_up_and_names_a_profiler_range_only_when_profiling():
+    import torch
+    from torch.profiler import profile
+
+    from tactic.bench.timing import timed
+
+    stats = {}
+    for _ in range(2):
+        with timed(stats, "block"):
+            torch.ones(4).sum()
+    assert set(stats) == {"block_ms"} and stats["block_ms"] > 0
+    with profile() as prof:
+        with timed(stats, "inside"):
+            torch.ones(4).sum()
+    assert any(e.name == "inside" for e in prof.events())
