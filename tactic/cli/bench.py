@@ -105,14 +105,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _controller(p: VerbParser, args) -> dict:
-    import dataclasses
-
-    from tactic.bench.planner import bench_controller
+def _controller_checkpoints(p: VerbParser, args) -> dict:
+    """The checkpoint keywords of ``args.controller``; one-line errors for a wrong name, a
+    missing file or an option the controller does not take."""
     from tactic.cli.options import CHECKPOINT_OPTIONS
     from tactic.eval.experiment import unused_checkpoints
     from tactic.planners.controller import CONTROLLERS
-    from tactic.planners.hybrid import HybridConfig
 
     if args.controller not in CONTROLLERS:
         p.error(f"unknown controller {args.controller!r}; known: {sorted(CONTROLLERS)}")
@@ -123,6 +121,16 @@ def _controller(p: VerbParser, args) -> dict:
     unused = unused_checkpoints([args.controller], kw)
     if unused:
         p.error(f"{args.controller} takes no {', '.join(CHECKPOINT_OPTIONS[k][0] for k in unused)}")
+    return kw
+
+
+def _controller(p: VerbParser, args) -> dict:
+    import dataclasses
+
+    from tactic.bench.planner import bench_controller
+    from tactic.planners.hybrid import HybridConfig
+
+    kw = _controller_checkpoints(p, args)
     with checkpoint_dir(args.checkpoints):
         res = {"two_fidelity": bench_controller(args.controller, args.steps, task=args.task, **kw)}
         if args.all_full:
@@ -135,19 +143,8 @@ def _controller(p: VerbParser, args) -> dict:
 
 def _gates(p: VerbParser, args) -> dict:
     from tactic.bench.gates import bench_gates
-    from tactic.cli.options import CHECKPOINT_OPTIONS
-    from tactic.eval.experiment import unused_checkpoints
-    from tactic.planners.controller import CONTROLLERS
 
-    if args.controller not in CONTROLLERS:
-        p.error(f"unknown controller {args.controller!r}; known: {sorted(CONTROLLERS)}")
-    try:
-        kw = checkpoint_kwargs(args)
-    except (OSError, ValueError) as e:
-        p.error(str(e))
-    unused = unused_checkpoints([args.controller], kw)
-    if unused:
-        p.error(f"{args.controller} takes no {', '.join(CHECKPOINT_OPTIONS[k][0] for k in unused)}")
+    kw = _controller_checkpoints(p, args)
     with checkpoint_dir(args.checkpoints):
         return bench_gates(
             args.controller,

@@ -285,13 +285,8 @@ class MazeEnv(ArmEnv):
         # poles that cut into the arm sideways, alternating until both hold
         self._clear_start_and_goal(bases, q_start, q_goal, fixed=0)
         stiffness = np.full(n, cfg.scene.pole_stiffness)
-        return {
-            "poles": bases,
-            "q_start": q_start,
-            "q_goal": q_goal,
-            "dropped": dropped,
-            "stiffness": stiffness,
-        }
+        return dict(poles=bases, q_start=q_start, q_goal=q_goal, dropped=dropped,
+                    stiffness=stiffness)  # fmt: skip
 
     def _clear_start_and_goal(
         self, bases: np.ndarray, q_start: np.ndarray, q_goal: np.ndarray, fixed: int
@@ -382,14 +377,8 @@ class MazeEnv(ArmEnv):
             j += 1
         dropped = np.arange(n) >= j
         self._clear_start_and_goal(bases, q_start, q_goal, fixed=nb)
-        return {
-            "poles": bases,
-            "q_start": q_start,
-            "q_goal": q_goal,
-            "dropped": dropped,
-            "stiffness": stiffness,
-            "blockers": np.arange(nb),
-        }
+        return dict(poles=bases, q_start=q_start, q_goal=q_goal, dropped=dropped,
+                    stiffness=stiffness, blockers=np.arange(nb))  # fmt: skip
 
     def parking(self, idx: np.ndarray) -> np.ndarray:
         """Out-of-reach bases (len(idx), 3) for the poles ``idx`` a layout does not use."""
