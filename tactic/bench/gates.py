@@ -447,6 +447,50 @@ def sensitivity(states: Sequence[PlanningState], errors: dict) -> dict:
     return out
 
 
+def latent_segments(encoder) -> dict[str, slice]:
+    """Which latent dimensions each modality of an ``ObservationEncoder`` writes.
+
+    The latent is the concatenation (in this order) of one projection per image modality
+    (RGB, depth and, with the mask, the proximity mask), the taxel embedding (with tactile
+    input) and the proprioceptive embedding.
+    """
+    names = ["rgb", "depth", "mask"][: encoder.n_images]
+    widths = [proj.out_features for proj in encoder.vision_proj]
+    if encoder.taxels is not None:
+        names.append("tactile")
+        widths.append(encoder.taxels.out.out_features)
+    names.append("proprio")
+    widths.append(encoder.latent_dim - sum(widths))
+    out, start = {}, 0
+    for name, w in zip(names, widths, strict=True):
+        out[name] = slice(start, start + w)
+        start += w
+    return out
+
+
+def modality_variance(latents: torch.Tensor, segments: dict[str, slice]) -> dict:
+    """Share of the latent's total variance each modality carries, and its width share.
+
+    Args:
+        latents: (T, d_z) latents of the observations of real episodes.
+        segments: modality -> latent slice (:func:`latent_segments`).
+
+    Returns:
+        ``{modality: {"variance_share": .., "dims_share": ..}}``; a modality whose variance
+        share is far below its width share barely moves with what the robot does.
+    """
+    var = latents.double().var(0)  # (d_z,) over time
+    total = float(var.sum())
+    d = latents.shape[-1]
+    return {
+        name: {
+            "variance_share": float(var[sl].sum()) / total if total > 0 else float("nan"),
+            "dims_share": (sl.stop - sl.start) / d,
+        }
+        for name, sl in segments.items()
+    }
+
+
 def bench_gates(
     controller: str = "tactic",
     task: str = "maze-v0",
@@ -507,6 +551,10 @@ def bench_gates(
         },
     }
     if is_latent(mppi.model):
+        z = torch.stack([z for ep in episodes for z in ep.latents])  # (T, d_z)
+        res["modality_variance"] = modality_variance(
+            z, latent_segments(mppi.model.world.encoder)
+        )
         errors = horizon_errors(ctrl, episodes)
         res["errors"] = errors
         res["sensitivity"] = sensitivity(recorded, errors)

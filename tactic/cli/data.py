@@ -6,6 +6,9 @@ tactic data info data/maze_small --verify         ... after checking every file'
 tactic data stats data/maze_small                 recompute stats.json
 tactic data plan-stats --seeds 100 --out runs/rrt_free_vs_contact.json
                                                   RRT free vs contact-permitting paths
+tactic data coverage data/maze_small --states 200 --plot cov.png
+                                                  dataset actions and contacts against
+                                                  TACTIC-K's candidate batches (JSON)
 """
 
 from __future__ import annotations
@@ -39,7 +42,58 @@ def _parser() -> argparse.ArgumentParser:
     ps.add_argument("--first-seed", type=int, default=0)
     ps.add_argument("--max-iters", type=int, default=None, help="planner budget (iterations)")
     ps.add_argument("--out", default=None, help="write the full result (per seed) as JSON")
+    cv = sub.add_parser(
+        "coverage", help="dataset actions and contacts against the planner's candidates"
+    )
+    cv.add_argument("path")
+    cv.add_argument("--controller", default="tactic-k", help="registered controller")
+    cv.add_argument("--states", type=int, default=200, help="planning states sampled")
+    cv.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3],
+                    help="layout seeds of the closed-loop episodes")  # fmt: skip
+    cv.add_argument("--every", type=int, default=4, help="control steps between states")
+    cv.add_argument("--task", default=None, help="task to plan on (default: the dataset's)")
+    cv.add_argument("--f-min", type=float, default=None, help="N (default: the dataset's)")
+    cv.add_argument("--f-safe", type=float, default=None, help="N (default: the dataset's)")
+    cv.add_argument("--plot", default=None, help="write per-joint histograms (PNG) here")
+    cv.add_argument("--out", default=None, help="also write the JSON here")
     return p
+
+
+def _coverage(args) -> dict:
+    import numpy as np
+
+    from tactic.cli.collect import build_controller
+    from tactic.data.coverage import (
+        coverage_report,
+        dataset_actions,
+        planner_candidates,
+        plot_coverage,
+    )
+    from tactic.data.storage import EpisodeStore
+    from tactic.envs import ENVS, make
+
+    store = EpisodeStore(args.path)
+    task = args.task or store.meta["task"]
+    if task not in ENVS:
+        raise SystemExit(f"unknown task {task!r} (dataset {args.path}); known: {sorted(ENVS)}")
+    env = make(task, seed=0, images=False)
+    try:
+        ctrl = build_controller(args.controller, env)
+        cand, force, used = planner_candidates(
+            env, ctrl, args.states, seeds=tuple(args.seeds), every=args.every
+        )
+    finally:
+        env.close()
+    rep = coverage_report(store, cand, force, f_min=args.f_min, f_safe=args.f_safe)
+    rep["planner"] = {"controller": args.controller, "task": task, "seeds": used,
+                      "every": args.every}  # fmt: skip
+    if args.plot:
+        qd = rep.get("qd_max")
+        title = f"{args.path}: dataset vs {args.controller} candidates ({len(cand)} states)"
+        path = plot_coverage(dataset_actions(store), cand, args.plot,
+                             None if qd is None else np.asarray(qd), title)  # fmt: skip
+        log.info("wrote %s", path)
+    return rep
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
                 Path(args.out).write_text(json.dumps(res, indent=1))
             brief = {k: v for k, v in res.items() if k not in ("per_seed", "config")}
             print(json.dumps(brief, indent=1))
+        elif args.cmd == "coverage":
+            rep = _coverage(args)
+            if args.out:
+                Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.out).write_text(json.dumps(rep, indent=1))
+            print(json.dumps(rep, indent=1))
     except DatasetError as e:
         log.error("%s", e)
         return 1

@@ -47,6 +47,12 @@ class TrackConfig:
     waypoint_res: float = 0.05  # rad, waypoint spacing along the path (inf-norm)
     switch_tol: float = 0.08  # rad, advance to the next waypoint within this (inf-norm)
     lookahead: int = 2  # waypoints, the P target sits this far ahead of the nearest one
+    # cruise: command the episode's speed toward the target (the P command rescaled to it)
+    # instead of only capping the P command by it; without cruise kp * lookahead spacing
+    # bounds the speed (about 0.3-0.6 rad/s whatever ``speed`` says). The last waypoint is
+    # always approached with the capped P command, so the arm settles on the goal.
+    cruise: bool = False
+    qd_fraction: float = 1.0  # commands clipped per joint to qd_fraction * qd_max (<= 1)
 
 
 @dataclass
@@ -60,6 +66,15 @@ class RandomPlayConfig:
     noise_tau: float = 0.4  # s, OU correlation time (smoothness of the exploration)
     pause_prob: float = 0.2  # probability that an episode has a stretch without progress
     pause_seconds: float = 1.5  # s, length of that stretch
+    qd_fraction: float = 1.0  # commands clipped per joint to qd_fraction * qd_max (<= 1)
+
+
+def _limit(qd_max: np.ndarray, fraction: float) -> np.ndarray:
+    """Per-joint command bound (n_dof,) rad/s: ``fraction * qd_max``, fraction in (0, 1]."""
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"qd_fraction must lie in (0, 1], got {fraction}")
+    qd = np.asarray(qd_max, float)
+    return qd if fraction == 1.0 else fraction * qd  # 1.0: the very array (bitwise as before)
 
 
 @DRIVERS.register("track", kind="expert", config="track")
@@ -75,7 +90,7 @@ class PathTracker:
     def reset(self, env, path: np.ndarray, rng: np.random.Generator) -> None:
         self.wp = densify(np.asarray(path, float), self.cfg.waypoint_res)
         self.i = 0
-        self.qd_max = env.qd_max
+        self.qd_max = _limit(env.qd_max, self.cfg.qd_fraction)
         self.speed = float(rng.uniform(*self.cfg.speed))
 
     def velocity(self, q: np.ndarray, speed: float | None = None) -> np.ndarray:
@@ -87,11 +102,11 @@ class PathTracker:
             dist(self.i) < c.switch_tol or dist(self.i + 1) <= dist(self.i)
         ):
             self.i += 1
-        target = self.wp[min(self.i + c.lookahead, len(self.wp) - 1)]
-        u = c.kp * (target - q)
+        j = min(self.i + c.lookahead, len(self.wp) - 1)
+        u = c.kp * (self.wp[j] - q)
         vmax = self.speed if speed is None else speed
         n = np.linalg.norm(u)
-        if n > vmax:
+        if n > vmax or (c.cruise and j < len(self.wp) - 1 and n > 0):
             u *= vmax / n
         return np.clip(u, -self.qd_max, self.qd_max)
 
@@ -172,7 +187,7 @@ class RandomPlay:
         c = self.cfg
         self.rng = rng
         self.ref = PathReference(path)
-        self.qd_max = env.qd_max
+        self.qd_max = _limit(env.qd_max, c.qd_fraction)
         self.drift = float(rng.uniform(*c.drift_speed))
         self.sigma = float(rng.uniform(*c.noise_std))
         self.a = float(np.exp(-self.dt / c.noise_tau))

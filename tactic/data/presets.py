@@ -54,11 +54,27 @@ class CollectConfig:
         return {"expert": self.expert_seconds, "random": self.random_seconds}[kind]
 
     def fingerprint(self) -> dict:
-        """Everything that must not change when a dataset is extended or resumed."""
+        """Everything that must not change when a dataset is extended or resumed.
+
+        Driver fields added later (:data:`_ADDED_DEFAULTS`) enter only when they differ from
+        their defaults, so datasets collected before they existed keep their fingerprint.
+        """
         d = asdict(self)
         for k in ("n_expert", "n_random"):
             d.pop(k)
+        for sub, added in _ADDED_DEFAULTS.items():
+            for k, default in added.items():
+                if d[sub][k] == default:
+                    d[sub].pop(k)
         return d
+
+
+# driver options added after datasets were first collected: their defaults reproduce the
+# earlier behaviour exactly, and are left out of the fingerprint
+_ADDED_DEFAULTS = {
+    "track": {"cruise": False, "qd_fraction": 1.0},
+    "random_play": {"qd_fraction": 1.0},
+}
 
 
 PRESETS: Registry[CollectConfig] = Registry("preset")
@@ -77,12 +93,47 @@ PRESETS.register(
     ),
     description="collectable on a laptop CPU in well under an hour (about 15k frames at 64 x 64)",
 )
+
+# Driver speeds of the ``paper`` preset, chosen so the dataset's per-joint action distribution
+# covers TACTIC-K's candidate batches on the Maze (``tactic data coverage``; measured in
+# issue 14: the planner's candidates have a per-joint std of 0.35-0.75 rad/s and reach the
+# limits qd_max = 1.22-1.39 rad/s, while the ``small`` speeds give a std of 0.09-0.22 rad/s
+# and leave 48 % of the candidate entries outside the dataset's mean +- 3 std).
+PAPER_TRACK = TrackConfig(speed=(0.35, 1.4), cruise=True)  # up to ~qd_max, L2 norm
+PAPER_RANDOM_PLAY = RandomPlayConfig(
+    drift_speed=(0.1, 0.5),  # rad/s along the path
+    noise_std=(0.3, 1.0),  # rad/s per joint: up to the limits, clipped there
+    pull_max=1.2,  # rad/s
+)
+
+
+def paper_preset(**overrides) -> CollectConfig:
+    """The paper's Maze dataset: 125 expert + 125 random-play episodes of up to 30 s at
+    40 Hz on task ``maze``, with driver speeds up to the joint-velocity limits.
+
+    Collect it in the background (parallel workers; rerun the same command to resume)::
+
+        tactic collect --task maze --preset paper --workers 8 --out data/maze
+
+    Check its coverage against the planner with
+    ``tactic data coverage data/maze --states 200 --plot runs/maze_coverage.png``.
+    """
+    base = dict(
+        n_expert=125,
+        n_random=125,
+        expert_seconds=30.0,
+        random_seconds=30.0,
+        track=dataclasses.replace(PAPER_TRACK),
+        random_play=dataclasses.replace(PAPER_RANDOM_PLAY),
+    )
+    return CollectConfig(**{**base, **overrides})
+
+
 PRESETS.register(
     "paper",
-    functools.partial(
-        CollectConfig, n_expert=125, n_random=125, expert_seconds=30.0, random_seconds=30.0
-    ),
-    description="the paper's volume: 125 + 125 episodes of about 30 s",
+    paper_preset,
+    description="the paper's volume and coverage: 125 + 125 episodes of about 30 s, driver "
+    "speeds up to the joint-velocity limits",
 )
 
 

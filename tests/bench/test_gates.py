@@ -137,3 +137,29 @@ def test_gates_of_the_shipped_model_at_a_tiny_size():
     assert sens["latent_spread"] > 0 and sens["latent_error"] > 0
     assert set(r["errors"]["latent_rms_error"]) == {"step_1", "step_2", "step_4", "step_8"}
     assert "full/goal" in r["ranking"] and "draft/goal" in r["ranking"]
+
+
+def test_modality_variance_shares_add_up_and_follow_the_segments():
+    import torch
+
+    from tactic.bench.gates import modality_variance
+
+    g = torch.Generator().manual_seed(0)
+    z = torch.randn(500, 10, generator=g, dtype=torch.float64)
+    z[:, :6] *= 0.1  # "images": 6 quiet dims; "proprio": 4 loud ones
+    seg = {"images": slice(0, 6), "proprio": slice(6, 10)}
+    out = modality_variance(z, seg)
+    var = z.var(0)
+    assert out["images"]["variance_share"] == pytest.approx(float(var[:6].sum() / var.sum()))
+    assert sum(v["variance_share"] for v in out.values()) == pytest.approx(1.0)
+    assert out["proprio"]["dims_share"] == 0.4 and out["proprio"]["variance_share"] > 0.9
+
+
+def test_latent_segments_of_the_encoder_cover_the_latent():
+    from tactic.bench.gates import latent_segments
+    from tactic.testing.models import SyntheticWindowDataModule, tiny_world_model
+
+    enc = tiny_world_model(SyntheticWindowDataModule()).encoder
+    seg = latent_segments(enc)
+    assert list(seg)[-1] == "proprio" and seg["proprio"].stop == enc.latent_dim
+    assert sum(s.stop - s.start for s in seg.values()) == enc.latent_dim
