@@ -26,7 +26,7 @@ for seed in range(int(sys.argv[2]) if len(sys.argv) > 2 else 4):
     td = env.reset()
     ctrl.reset()
     acts, nact, nviol, proj = [], [], [], []
-    for t in range(800):
+    for _ in range(800):
         td = ctrl(td)
         st = ctrl.mppi.stats
         acts.append(td.get(keys.ACTION).double().numpy().copy())
