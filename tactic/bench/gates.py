@@ -479,7 +479,7 @@ def modality_variance(latents: torch.Tensor, segments: dict[str, slice]) -> dict
         ``{modality: {"variance_share": .., "dims_share": ..}}``; a modality whose variance
         share is far below its width share barely moves with what the robot does.
     """
-    var = latents.double().var(0)  # (d_z,) over time
+    var = latents.detach().double().var(0)  # (d_z,) over time
     total = float(var.sum())
     d = latents.shape[-1]
     return {
