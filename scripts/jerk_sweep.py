@@ -22,45 +22,36 @@ import time
 import numpy as np
 import torch
 
+from tactic.eval.metrics import mean_jerk
+
 
 def episode(
-    controller: str, seed: int, steps: int, w_smooth: float | None, task: str = "maze"
+    controller: str,
+    seed: int,
+    steps: int,
+    w_smooth: float | None,
+    task: str = "maze",
+    shaping: dict | None = None,
 ) -> dict:
-    """One seeded episode without images; per-episode jerk, success and steps."""
-    from tactic import keys
+    """One seeded episode without images: the runner's record (SR, FV, FV-all, jerk)."""
     from tactic.envs import make
-    from tactic.eval.metrics import mean_jerk
+    from tactic.eval.runner import episode_record, run_episode
     from tactic.planners.controller import make_controller
     from tactic.planners.mppi import MPPIConfig
 
-    kw = {}
+    cfg = MPPIConfig()
     if w_smooth is not None:
-        kw["mppi"] = dataclasses.replace(MPPIConfig(), w_smooth=w_smooth)
-    env = make(task, seed=seed, images=False)
-    policy = make_controller(controller, task=env.task, **kw)
-    env.set_seed(seed)
-    td = env.reset()
-    policy.reset(None)
-    actions, success = [], False
-    for _ in range(steps):
-        td = policy(td)
-        actions.append(td.get("action").detach().double().numpy())
-        td = env.step(td)["next"]
-        if td.get(keys.DONE).item():
-            success = bool(td.get(keys.SUCCESS).item())
-            break
+        cfg = dataclasses.replace(cfg, w_smooth=w_smooth)
+    if shaping:
+        cfg.shaping = dataclasses.replace(cfg.shaping, **shaping)
+    env = make(task, seed=seed, images=False, max_steps=steps)
+    policy = make_controller(controller, task=env.task, mppi=cfg)
+    tr = run_episode(env, policy, seed)
+    rec = episode_record(tr, env.task.control_dt, env.task.f_safe)
+    a = tr.arrays()["actions"].astype(np.float64)
+    rec["jerk_first10"] = mean_jerk(a[:12], env.task.control_dt)
     env.close()
-    a = np.stack(actions)
-    dt = policy.mppi.cfg.dt
-    skip = int(round(1.0 / dt))
-    return {
-        "seed": seed,
-        "steps": len(a),
-        "success": success,
-        "jerk": mean_jerk(a, dt),
-        "jerk_after_1s": mean_jerk(a[skip:], dt),
-        "jerk_first10": mean_jerk(a[:12], dt),
-    }
+    return rec
 
 
 def main(argv=None) -> None:
@@ -70,22 +61,36 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--w-smooth", type=float, default=None)
+    ap.add_argument(
+        "--shaping",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="ShapingConfig overrides, e.g. force_continuous=1",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     from tactic.planners.mppi import MPPIConfig
 
     w = args.w_smooth if "w_smooth" in {f.name for f in dataclasses.fields(MPPIConfig)} else None
     t0 = time.perf_counter()
-    eps = [episode(args.controller, s, args.steps, w, args.task) for s in args.seeds]
+    shaping = {}
+    for item in args.shaping:
+        k, v = item.split("=", 1)
+        shaping[k] = bool(int(v)) if k == "force_continuous" else float(v)
+    eps = [episode(args.controller, s, args.steps, w, args.task, shaping) for s in args.seeds]
     succ = [e for e in eps if e["success"]]
     out = {
         "controller": args.controller,
         "task": args.task,
+        "shaping": shaping,
         "w_smooth": w,
         "seeds": args.seeds,
         "max_steps": args.steps,
         "sr": len(succ) / len(eps),
         "ttc_steps_successes": float(np.mean([e["steps"] for e in succ])) if succ else None,
+        "fv_mean": float(np.mean([e["fv"] for e in eps])),
+        "fv_all_mean": float(np.mean([e["fv_all"] for e in eps])),
         "jerk_mean": float(np.mean([e["jerk"] for e in eps])),
         "jerk_after_1s_mean": float(np.mean([e["jerk_after_1s"] for e in eps])),
         "jerk_first10_mean": float(np.mean([e["jerk_first10"] for e in eps])),

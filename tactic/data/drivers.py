@@ -48,9 +48,10 @@ class TrackConfig:
     switch_tol: float = 0.08  # rad, advance to the next waypoint within this (inf-norm)
     lookahead: int = 2  # waypoints, the P target sits this far ahead of the nearest one
     # cruise: command the episode's speed toward the target (the P command rescaled to it)
-    # instead of only capping the P command by it; without cruise kp * lookahead spacing
-    # bounds the speed (about 0.3-0.6 rad/s whatever ``speed`` says). The last waypoint is
-    # always approached with the capped P command, so the arm settles on the goal.
+    # instead of only capping the P command by it; without cruise kp times the target's lead
+    # (a few waypoint spacings) bounds the speed, ~0.6 rad/s on the leading joint whatever
+    # ``speed`` says. The last waypoint is always approached with the capped P command, so
+    # the arm settles on the goal.
     cruise: bool = False
     qd_fraction: float = 1.0  # commands clipped per joint to qd_fraction * qd_max (<= 1)
 

@@ -83,6 +83,14 @@ class ShapingConfig:
     qp_max_enum: int = 8  # largest |C_viol| solved by 2^K enumeration; above: dual active set
     use_shaping: bool = True  # contact-conditioned shaping (False with use_qp=False: NoCaSa)
     use_qp: bool = True  # safety projection (False: "contact-aware" without QP ablation)
+    # Force-continuous contact filter (off: the paper's). With the paper's small ridge the
+    # filter G_force is a full projector onto a contact's normal as soon as f > f_min,
+    # whatever rho, so the sampling distribution jumps whenever a contact starts or ends
+    # (docs/results.md, scripts/jerk_probe.py). On: rho = sat((f - f_min) / (F_sat - f_min))
+    # and a ridge eps_rel |Jn_k|^2 per contact, so a single contact's filter is
+    # rho / (rho + eps_rel) times the projector: 0 at f_min, 0.8 at F_sat (eps_rel = 0.25).
+    force_continuous: bool = False
+    eps_rel: float = 0.25  # ridge of the force-continuous filter, relative to |Jn_k|^2
 
 
 class ShapedPerturbations(NamedTuple):
@@ -237,9 +245,14 @@ def shaping_matrix_host(jn: np.ndarray, f: np.ndarray, cfg: ShapingConfig) -> np
     active = f > cfg.f_min
     S = sn * np.eye(n)
     if active.any():
-        w = np.sqrt(np.clip(f[active] / cfg.f_sat, 0.0, 1.0))
-        jt = w[:, None] * jn[active]  # (K, n)
-        gram = jt @ jt.T + cfg.eps * np.eye(jt.shape[0])
+        if cfg.force_continuous:
+            rho = np.clip((f[active] - cfg.f_min) / (cfg.f_sat - cfg.f_min), 0.0, 1.0)
+            ridge = cfg.eps_rel * np.diag(np.square(jn[active]).sum(-1))
+        else:
+            rho = np.clip(f[active] / cfg.f_sat, 0.0, 1.0)
+            ridge = 0.0
+        jt = np.sqrt(rho)[:, None] * jn[active]  # (K, n)
+        gram = jt @ jt.T + ridge + cfg.eps * np.eye(jt.shape[0])
         try:
             chol = np.linalg.cholesky(gram)
         except np.linalg.LinAlgError as err:

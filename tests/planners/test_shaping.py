@@ -566,3 +566,27 @@ def test_shape_perturbations_rejects_non_finite():
         shape_perturbations(d.index_fill(0, torch.tensor([2]), float("nan")), mu, jn, f)
     with pytest.raises(ValueError):
         shape_perturbations(d, mu, jn, f[:-1])
+
+
+def test_force_continuous_filter_grows_from_zero_at_f_min():
+    """One contact: G_force = rho / (rho + eps_rel) n n^T with rho = sat((f - f_min) / (F_sat -
+    f_min)), so S is continuous in the force (the paper's filter jumps at f_min)."""
+    from tactic.planners.shaping import ShapingConfig, shaping_matrix_host
+
+    rng = np.random.default_rng(0)
+    jn = rng.normal(size=(1, 7)) * 0.3
+    nhat = jn[0] / np.linalg.norm(jn[0])
+    on = ShapingConfig(force_continuous=True, eps=1e-12)
+    off = ShapingConfig(eps=1e-12)
+    sf = np.hypot(on.sigma_force, on.sigma_min)
+    sn = np.hypot(on.sigma_null, on.sigma_min)
+    for f in (2.0, 2.001, 4.0, 10.0, 30.0):
+        rho = np.clip((f - on.f_min) / (on.f_sat - on.f_min), 0, 1)
+        g = rho / (rho + on.eps_rel)
+        expected = sn * np.eye(7) + (sf - sn) * g * np.outer(nhat, nhat)
+        np.testing.assert_allclose(shaping_matrix_host(jn, np.array([f]), on), expected, atol=1e-9)
+    # continuity at f_min: just above it the new filter is ~ sn I; the paper's is a full jump
+    just = np.array([2.0 + 1e-6])
+    base = sn * np.eye(7)
+    assert np.abs(shaping_matrix_host(jn, just, on) - base).max() < 1e-5
+    assert np.abs(shaping_matrix_host(jn, just, off) - base).max() > 0.1
