@@ -108,7 +108,11 @@ def contact_regimes(max_force: np.ndarray, f_min: float, f_safe: float) -> dict:
         rows above ``f_min`` only; None without such rows).
     """
     f = np.asarray(max_force, np.float64).reshape(-1)
-    pct = lambda x: {f"p{p:g}": float(v) for p, v in zip(FORCE_PERCENTILES, np.percentile(x, FORCE_PERCENTILES), strict=True)}  # noqa: E501, E731
+
+    def pct(x: np.ndarray) -> dict:
+        vals = np.percentile(x, FORCE_PERCENTILES)
+        return {f"p{p:g}": float(v) for p, v in zip(FORCE_PERCENTILES, vals, strict=True)}
+
     touching = f[f > f_min]
     return {
         "rows": int(f.size),

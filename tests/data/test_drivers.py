@@ -76,8 +76,9 @@ def test_random_play_at_the_limit_reaches_but_never_exceeds_qd_max():
     td = TensorDict({keys.Q: torch.zeros(7)}, [])
     u = np.abs(np.stack([rp(td).numpy() for _ in range(400)]))
     assert (u <= 0.5 * QD_MAX + 1e-6).all() and (u.max(0) > 0.45 * QD_MAX).any()
+    rng = np.random.default_rng()
     with pytest.raises(ValueError, match="qd_fraction"):
-        RandomPlay(RandomPlayConfig(qd_fraction=1.5)).reset(_Kinova(), path, np.random.default_rng())
+        RandomPlay(RandomPlayConfig(qd_fraction=1.5)).reset(_Kinova(), path, rng)
 
 
 def test_cruising_tracker_moves_at_the_episode_speed():
