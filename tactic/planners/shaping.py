@@ -89,6 +89,7 @@ class ShapingConfig:
     # (docs/results.md, scripts/jerk_probe.py). On: rho = sat((f - f_min) / (F_sat - f_min))
     # and a ridge eps_rel |Jn_k|^2 per contact, so a single contact's filter is
     # rho / (rho + eps_rel) times the projector: 0 at f_min, 0.8 at F_sat (eps_rel = 0.25).
+    # Measured on the redesigned Maze (30 seeds): no change of jerk, SR or FV, so it is off.
     force_continuous: bool = False
     eps_rel: float = 0.25  # ridge of the force-continuous filter, relative to |Jn_k|^2
 
