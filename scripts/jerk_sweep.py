@@ -32,6 +32,7 @@ def episode(
     w_smooth: float | None,
     task: str = "maze",
     shaping: dict | None = None,
+    hysteresis: float | None = None,
 ) -> dict:
     """One seeded episode without images: the runner's record (SR, FV, FV-all, jerk)."""
     from tactic.envs import make
@@ -42,6 +43,8 @@ def episode(
     cfg = MPPIConfig()
     if w_smooth is not None:
         cfg = dataclasses.replace(cfg, w_smooth=w_smooth)
+    if hysteresis is not None:
+        cfg = dataclasses.replace(cfg, contact_hysteresis=hysteresis)
     if shaping:
         cfg.shaping = dataclasses.replace(cfg.shaping, **shaping)
     env = make(task, seed=seed, images=False, max_steps=steps)
@@ -61,6 +64,7 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--w-smooth", type=float, default=None)
+    ap.add_argument("--hysteresis", type=float, default=None, help="contact_hysteresis, N")
     ap.add_argument(
         "--shaping",
         nargs="*",
@@ -78,12 +82,16 @@ def main(argv=None) -> None:
     for item in args.shaping:
         k, v = item.split("=", 1)
         shaping[k] = bool(int(v)) if k == "force_continuous" else float(v)
-    eps = [episode(args.controller, s, args.steps, w, args.task, shaping) for s in args.seeds]
+    eps = [
+        episode(args.controller, s, args.steps, w, args.task, shaping, args.hysteresis)
+        for s in args.seeds
+    ]
     succ = [e for e in eps if e["success"]]
     out = {
         "controller": args.controller,
         "task": args.task,
         "shaping": shaping,
+        "hysteresis": args.hysteresis,
         "w_smooth": w,
         "seeds": args.seeds,
         "max_steps": args.steps,

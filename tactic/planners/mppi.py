@@ -61,6 +61,11 @@ class MPPIConfig:
     # on each particle's first action against the previous executed one (not in the paper;
     # nothing else ties consecutive plans together); 0 disables it
     w_smooth: float = 0.3
+    # N, hysteresis of the contact sets between planning steps (not in the paper; 0: off): a
+    # contact active at the previous step stays active down to f_min - h, and one in the
+    # safety QP stays there down to F_safe - h, so a force hovering at a threshold does not
+    # switch the shaping, the spring cost and the QP on and off from step to step
+    contact_hysteresis: float = 0.0
     seed: int = 0  # Halton scrambling
     fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
@@ -181,6 +186,10 @@ class MPPI:
         self.best: torch.Tensor | None = None  # (H, n)
         self.u_prev: torch.Tensor | None = None  # (n,) last executed action, rad/s
         self._qp: SafetyQP | None = None  # safety QP of the last sample's violating contacts
+        # taxel indices active / in the QP at the last planning step (contact_hysteresis)
+        self._prev_active = np.zeros(0, dtype=np.int64)
+        self._prev_viol = np.zeros(0, dtype=np.int64)
+        self._last_viol = np.zeros(0, dtype=np.int64)
         self.noise.reset()
 
     def shift(self, steps: int = 1) -> None:
@@ -229,8 +238,14 @@ class MPPI:
                 u[1] = self.best
         u = self._clip(u)
         self._qp = None
+        self._last_viol = np.zeros(0, dtype=np.int64)
         if sh.use_qp and contacts is not None:
             viol = contacts.forces >= sh.f_safe
+            h = c.contact_hysteresis
+            if h > 0 and len(self._prev_viol):
+                held = np.isin(contacts.idx, self._prev_viol) & (contacts.forces >= sh.f_safe - h)
+                viol = viol | held
+            self._last_viol = contacts.idx[viol]
             if viol.any():
                 rows = contacts.jn[viol]
                 A = torch.from_numpy(rows).to(self.mu)
@@ -264,7 +279,13 @@ class MPPI:
             f = state.get(keys.PLAN_CONTACT_FORCE, None)
             f = fn[idx] if f is None else host64(f)
             return state, _Contacts(idx, f, host64(state.get(keys.PLAN_CONTACT_JN)))
-        active = np.flatnonzero(fn > self.cfg.shaping.f_min)
+        on = fn > self.cfg.shaping.f_min
+        h = self.cfg.contact_hysteresis
+        if h > 0 and len(self._prev_active):  # still active above f_min - h
+            held = np.zeros_like(on)
+            held[self._prev_active] = True
+            on |= held & (fn > self.cfg.shaping.f_min - h)
+        active = np.flatnonzero(on)
         if active.size == 0:
             return state, None
         normals, jn = self.robot.contact_rows_numpy(qn, active)  # (K, 3), (K, n)
@@ -325,6 +346,9 @@ class MPPI:
         with timed(stats, "sample"):
             state, contacts = self._prepare(state)
             u, info = self._sample(state, contacts)
+            # the contact sets the hysteresis compares against at the next step
+            self._prev_active = contacts.idx if contacts is not None else self._prev_active[:0]
+            self._prev_viol = self._last_viol
         with timed(stats, "rollout"):
             rollout = self.model.rollout(state, u)
         with timed(stats, "cost"):

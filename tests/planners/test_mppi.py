@@ -477,3 +477,25 @@ def test_planning_leaves_ordinary_tensors_and_differentiable_kinematics():
     p, _ = robot.ee_pose(q)
     p.sum().backward()
     assert q.grad is not None and torch.isfinite(q.grad).all() and q.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("h", [0.0, 1.0])
+def test_contact_hysteresis_holds_contacts_near_the_thresholds(robot32, h):
+    """A contact hovering just below f_min / F_safe after being above stays in its set
+    with a hysteresis of h N, and drops out without one (or once below the band)."""
+    mppi, state, _ = _reach_problem(robot32)
+    mppi.cfg.contact_hysteresis = h
+
+    def step(f_a: float, f_b: float) -> tuple[int, int]:
+        forces = torch.zeros(22)
+        forces[3], forces[9] = f_a, f_b  # taxel 3 near f_min = 2 N, taxel 9 near F_safe = 15 N
+        state.set(keys.TACTILE, forces)
+        mppi.plan(state)
+        return mppi.stats.get("n_active", 0), mppi.stats.get("n_violating", 0)
+
+    assert step(3.0, 16.0) == (2, 1)  # both active, taxel 9 in the QP
+    if h:
+        assert step(1.5, 14.5) == (2, 1)  # within the band: held
+        assert step(0.5, 13.0) == (1, 0)  # below the band: released
+    else:
+        assert step(1.5, 14.5) == (1, 0)  # no hysteresis: taxel 3 out, taxel 9 out of the QP
