@@ -64,7 +64,8 @@ class MPPIConfig:
     # N, hysteresis of the contact sets between planning steps (not in the paper; 0: off): a
     # contact active at the previous step stays active down to f_min - h, and one in the
     # safety QP stays there down to F_safe - h, so a force hovering at a threshold does not
-    # switch the shaping, the spring cost and the QP on and off from step to step
+    # switch the shaping, the spring cost and the QP on and off from step to step. Measured on
+    # the redesigned Maze (1 N, 30 seeds): no change of jerk, SR or FV, so it is off
     contact_hysteresis: float = 0.0
     seed: int = 0  # Halton scrambling
     fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
