@@ -33,6 +33,7 @@ def episode(
     task: str = "maze",
     shaping: dict | None = None,
     hysteresis: float | None = None,
+    accel_limit: float | None = None,
 ) -> dict:
     """One seeded episode without images: the runner's record (SR, FV, FV-all, jerk)."""
     from tactic.envs import make
@@ -43,6 +44,8 @@ def episode(
     cfg = MPPIConfig()
     if w_smooth is not None:
         cfg = dataclasses.replace(cfg, w_smooth=w_smooth)
+    if accel_limit is not None:
+        cfg = dataclasses.replace(cfg, accel_limit=accel_limit)
     if hysteresis is not None:
         cfg = dataclasses.replace(cfg, contact_hysteresis=hysteresis)
     if shaping:
@@ -65,6 +68,7 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--w-smooth", type=float, default=None)
     ap.add_argument("--hysteresis", type=float, default=None, help="contact_hysteresis, N")
+    ap.add_argument("--accel-limit", type=float, default=None, help="accel_limit, rad/s^2")
     ap.add_argument(
         "--shaping",
         nargs="*",
@@ -83,7 +87,10 @@ def main(argv=None) -> None:
         k, v = item.split("=", 1)
         shaping[k] = bool(int(v)) if k == "force_continuous" else float(v)
     eps = [
-        episode(args.controller, s, args.steps, w, args.task, shaping, args.hysteresis)
+        episode(
+            args.controller, s, args.steps, w, args.task, shaping, args.hysteresis,
+            args.accel_limit,
+        )  # fmt: skip
         for s in args.seeds
     ]
     succ = [e for e in eps if e["success"]]
@@ -92,6 +99,7 @@ def main(argv=None) -> None:
         "task": args.task,
         "shaping": shaping,
         "hysteresis": args.hysteresis,
+        "accel_limit": args.accel_limit,
         "w_smooth": w,
         "seeds": args.seeds,
         "max_steps": args.steps,

@@ -67,6 +67,10 @@ class MPPIConfig:
     # switch the shaping, the spring cost and the QP on and off from step to step. Measured on
     # the redesigned Maze (1 N, 30 seeds): no change of jerk, SR or FV, so it is off
     contact_hysteresis: float = 0.0
+    # rad/s^2, limit on the executed command's change between control steps (not in the
+    # paper; 0: off): |u_t - u_{t-1}| <= accel_limit * dt per joint, applied before the
+    # safety projection of the executed action (the cone wins where they conflict)
+    accel_limit: float = 0.0
     seed: int = 0  # Halton scrambling
     fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
@@ -403,6 +407,14 @@ class MPPI:
         mu = self.plan(state)
         m = self.cfg.n_execute
         actions = self._clip(mu[:m]).clone()
+        if self.cfg.accel_limit > 0:
+            prev = self.u_prev if self.u_prev is not None else state.get(keys.QD, None)
+            if prev is not None:
+                step = self.cfg.accel_limit * self.cfg.dt  # rad/s per control step
+                prev = prev.to(actions)
+                for i in range(m):  # each executed action against the one before it
+                    actions[i] = prev + (actions[i] - prev).clamp(-step, step)
+                    prev = actions[i]
         if self.cfg.project_executed and self._qp is not None:
             actions, _ = self._project(actions)
         self.shift(m)

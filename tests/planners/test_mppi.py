@@ -499,3 +499,16 @@ def test_contact_hysteresis_holds_contacts_near_the_thresholds(robot32, h):
         assert step(0.5, 13.0) == (1, 0)  # below the band: released
     else:
         assert step(1.5, 14.5) == (1, 0)  # no hysteresis: taxel 3 out, taxel 9 out of the QP
+
+
+def test_accel_limit_bounds_the_executed_change(robot32):
+    mppi, state, _ = _reach_problem(robot32)
+    mppi.cfg.accel_limit = 1.0  # rad/s^2: at most 0.025 rad/s per 25 ms step
+    prev = state.get(keys.QD).clone()
+    for _ in range(5):
+        a = mppi.step(state)[0]
+        assert (a - prev).abs().max() <= 1.0 * mppi.cfg.dt + 1e-6
+        prev = a
+    mppi.reset()
+    mppi.cfg.accel_limit = 0.0
+    assert (mppi.step(state)[0] - state.get(keys.QD)).abs().max() > 0.05  # unlimited: larger
