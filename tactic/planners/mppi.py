@@ -69,7 +69,8 @@ class MPPIConfig:
     contact_hysteresis: float = 0.0
     # rad/s^2, limit on the executed command's change between control steps (not in the
     # paper; 0: off): |u_t - u_{t-1}| <= accel_limit * dt per joint, applied before the
-    # safety projection of the executed action (the cone wins where they conflict)
+    # safety projection of the executed action (the cone wins where they conflict). Measured
+    # on the redesigned Maze (10 rad/s^2, 30 seeds): it rarely binds, no change of jerk; off
     accel_limit: float = 0.0
     seed: int = 0  # Halton scrambling
     fixed_samples: bool = True  # STORM: reuse one set of unit noise at every step
