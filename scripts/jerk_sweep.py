@@ -34,6 +34,7 @@ def episode(
     shaping: dict | None = None,
     hysteresis: float | None = None,
     accel_limit: float | None = None,
+    mppi: dict | None = None,
 ) -> dict:
     """One seeded episode without images: the runner's record (SR, FV, FV-all, jerk)."""
     from tactic.envs import make
@@ -44,6 +45,8 @@ def episode(
     cfg = MPPIConfig()
     if w_smooth is not None:
         cfg = dataclasses.replace(cfg, w_smooth=w_smooth)
+    if mppi:
+        cfg = dataclasses.replace(cfg, **mppi)
     if accel_limit is not None:
         cfg = dataclasses.replace(cfg, accel_limit=accel_limit)
     if hysteresis is not None:
@@ -70,6 +73,10 @@ def main(argv=None) -> None:
     ap.add_argument("--hysteresis", type=float, default=None, help="contact_hysteresis, N")
     ap.add_argument("--accel-limit", type=float, default=None, help="accel_limit, rad/s^2")
     ap.add_argument(
+        "--mppi", nargs="*", default=[], metavar="FIELD=VALUE",
+        help="other MPPIConfig overrides (numbers), e.g. n_execute=2",
+    )  # fmt: skip
+    ap.add_argument(
         "--shaping",
         nargs="*",
         default=[],
@@ -86,10 +93,14 @@ def main(argv=None) -> None:
     for item in args.shaping:
         k, v = item.split("=", 1)
         shaping[k] = bool(int(v)) if k == "force_continuous" else float(v)
+    mppi = {}
+    for item in args.mppi:
+        k, v = item.split("=", 1)
+        mppi[k] = int(v) if v.lstrip("-").isdigit() else float(v)
     eps = [
         episode(
             args.controller, s, args.steps, w, args.task, shaping, args.hysteresis,
-            args.accel_limit,
+            args.accel_limit, mppi,
         )  # fmt: skip
         for s in args.seeds
     ]
@@ -100,6 +111,7 @@ def main(argv=None) -> None:
         "shaping": shaping,
         "hysteresis": args.hysteresis,
         "accel_limit": args.accel_limit,
+        "mppi": mppi,
         "w_smooth": w,
         "seeds": args.seeds,
         "max_steps": args.steps,
