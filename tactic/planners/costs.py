@@ -98,11 +98,21 @@ def spring_forces(
     """
     dx = (contact_jn @ dq[..., :, None])[..., 0]  # (N, H, K)
     delta0 = f0.clamp(0, f_max) / k_spr  # (K,) m
-    # The clamped scan delta_i = max(0, delta_{i-1} - dx_i) is a reflected random walk: with
-    # the unclamped c_i = delta_0 - sum_{l<=i} dx_l, delta_i = c_i - min(0, min_{l<=i} c_l).
-    # Three tensor ops instead of two per horizon step.
-    c = delta0 - torch.cumsum(dx, dim=1)  # (N, H, K)
-    return k_spr * (c - torch.cummin(c, dim=1).values.clamp(max=0))
+    return k_spr * compression(delta0, dx)
+
+
+def compression(delta0: torch.Tensor, dx: torch.Tensor) -> torch.Tensor:
+    """The spring scan ``delta_i = max(0, delta_{i-1} - dx_i)`` over the horizon, (N, H, K) m.
+
+    A reflected random walk: with the unclamped ``c_i = delta_0 - sum_{l<=i} dx_l``,
+    ``delta_i = c_i - min(0, min_{l<=i} c_l)``, three tensor ops instead of two per step.
+
+    Args:
+        delta0: (K,) or (N, K) initial compressions, m, >= 0.
+        dx: (N, H, K) normal motion per step, m (positive: separation).
+    """
+    c = delta0.unsqueeze(-2) - torch.cumsum(dx, dim=1)  # (N, H, K)
+    return c - torch.cummin(c, dim=1).values.clamp(max=0)
 
 
 def hinge_sq(f: torch.Tensor, f_safe: float) -> torch.Tensor:

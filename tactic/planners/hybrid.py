@@ -35,7 +35,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from tactic import keys
-from tactic.planners.costs import KinematicCost, hinge_sq
+from tactic.planners.costs import KinematicCost, compression, hinge_sq
 from tactic.planners.rollout import (
     R_CONTACT_JN,
     R_DQ,
@@ -386,13 +386,12 @@ def predicted_force_cost(
     idx = torch.arange(K, device=prob.device)
     _, _, jn = robot.planning_kinematics(q_roll, idx, normals[:, None])  # (N, H, K, n)
     dx = (jn * dq[..., None, :]).sum(-1)  # (N, H, K) normal motion of step i, m
-    delta = delta0
-    forces = []
-    for i in range(H):  # step i moves q_full[:, i] -> q_full[:, i + 1]
-        started = onset <= i  # (N, K): compression accumulates from the onset on
-        delta = torch.where(started, (delta - dx[:, i]).clamp(min=0), delta)
-        forces.append(torch.where(started, k_spr * delta, 0.0))
-    return hinge_sq(torch.stack(forces, 1), f_safe)
+    # step i moves q_full[:, i] -> q_full[:, i + 1]; compression accumulates from the onset
+    # on: before it no motion counts (delta stays delta0) and no force is exerted
+    steps = torch.arange(H, device=prob.device)[None, :, None]  # (1, H, 1)
+    started = onset[:, None, :] <= steps  # (N, H, K)
+    delta = compression(delta0, torch.where(started, dx, 0.0))
+    return hinge_sq(torch.where(started, k_spr * delta, 0.0), f_safe)
 
 
 def value_terminal(value_model, lambda_v: float = 0.1):

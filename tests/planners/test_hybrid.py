@@ -278,3 +278,22 @@ def test_value_term_sign_and_mppi_integration(robot32, models):
     mppi = MPPI(robot32, hyb, cost, MPPIConfig(n_particles=16), terminal=value_terminal(value))
     a = mppi.step(_state())
     assert a.shape == (1, 7) and torch.isfinite(a).all()
+
+
+def test_compression_scan_matches_the_step_by_step_spring_with_onsets():
+    """The reflected-walk scan used by c_active and c_pred against the plain recursion."""
+    from tactic.planners.costs import compression
+
+    g = torch.Generator().manual_seed(0)
+    N, H, K = 50, 8, 6
+    dx = torch.randn(N, H, K, generator=g, dtype=torch.float64) * 0.01
+    delta0 = torch.rand(N, K, generator=g, dtype=torch.float64) * 0.05
+    onset = torch.randint(0, H + 2, (N, K), generator=g)
+    d, ref = delta0.clone(), []
+    for i in range(H):
+        st = onset <= i
+        d = torch.where(st, (d - dx[:, i]).clamp(min=0), d)
+        ref.append(torch.where(st, d, 0.0))
+    st = onset[:, None, :] <= torch.arange(H)[None, :, None]
+    new = torch.where(st, compression(delta0, torch.where(st, dx, 0.0)), 0.0)
+    torch.testing.assert_close(new, torch.stack(ref, 1), rtol=0, atol=1e-12)
