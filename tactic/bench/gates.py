@@ -290,7 +290,7 @@ def record_states(
             mppi._qp = qp  # sampling leaves the planner as it was
             ctx = None
             if latent:
-                z, a = mppi.model._context()
+                z, a = mppi.model.context()
                 ctx = (z.clone(), None if a is None else a.clone())
             ep.states.append(
                 PlanningState(seed, t, SimSnapshot.take(env), u.clone(), scores, spread, ctx)

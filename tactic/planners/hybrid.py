@@ -136,7 +136,7 @@ class HybridRollout:
             # the draft's prediction for the executed action from the context it was planned
             # in: the planner's mean before its update (particle 0) is not what ran, and the
             # update and the safety projection can move the executed action far from it
-            z_ctx, a_ctx = self._context()
+            z_ctx, a_ctx = self.context()
             a = last_action.to(z_ctx).reshape(1, 1, -1)
             self._draft_next = self.draft.rollout(z_ctx, a, a_ctx)[0, 0].to(z)
         if self._draft_next is not None:
@@ -162,7 +162,9 @@ class HybridRollout:
         else:
             self.z_hist = (self.z_hist + [z])[-self.L :]
 
-    def _context(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def context(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The latent context ``(z (1, L, d_z), a (1, L-1, n) or None)`` the rollouts start from
+        (the actions are None until L - 1 have been executed)."""
         if not self.z_hist:
             raise RuntimeError("call observe(obs) before planning")
         z = torch.stack(self.z_hist)[None]  # (1, L, d)
@@ -178,7 +180,7 @@ class HybridRollout:
     @torch.no_grad()
     def rollout(self, state: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
         """Rollout TensorDict (N, H): kinematic entries plus latents and decodings."""
-        z_ctx, a_ctx = self._context()
+        z_ctx, a_ctx = self.context()
         model = self.draft if self.using_draft else self.world
         t0 = time.perf_counter()
         z_hat = model.rollout(z_ctx, actions.to(z_ctx), a_ctx).to(actions)
@@ -252,7 +254,7 @@ class HybridRollout:
         t0 = time.perf_counter()
         m = min(self.cfg.top_m, J.shape[0])
         top = torch.topk(J, m, largest=False).indices
-        z_ctx, a_ctx = self._context()
+        z_ctx, a_ctx = self.context()
         z_full = self.world.rollout(z_ctx, actions[top].to(z_ctx), a_ctx).to(actions)
         sub = self._assemble(state, actions[top], z_full)
         j_full = total_cost(sub)  # (M,)

@@ -231,7 +231,7 @@ def test_draft_safeguard_checks_the_executed_action(robot32, models):
     world, draft = models
     hyb = HybridRollout(robot32, world, draft, HybridConfig())
     hyb.observe(_obs(0))
-    z_ctx, a_ctx = hyb._context()
+    z_ctx, a_ctx = hyb.context()
     u = torch.zeros(5, 8, 7)  # particle 0, the pre-update mean, is at rest
     hyb.rollout(_state(), u)
     executed = torch.tensor([0.6, -0.4, 0.5, 0.8, -0.7, 0.3, 0.9])
