@@ -21,4 +21,6 @@ def _modules() -> list[str]:
 def test_docstring_examples(name):
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS, verbose=False)
+    if result.attempted == 0:
+        pytest.skip(f"{name} has no docstring examples")
     assert result.failed == 0, f"{result.failed} docstring example(s) of {name} failed"
