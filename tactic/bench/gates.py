@@ -448,24 +448,9 @@ def sensitivity(states: Sequence[PlanningState], errors: dict) -> dict:
 
 
 def latent_segments(encoder) -> dict[str, slice]:
-    """Which latent dimensions each modality of an ``ObservationEncoder`` writes.
-
-    The latent is the concatenation (in this order) of one projection per image modality
-    (RGB, depth and, with the mask, the proximity mask), the taxel embedding (with tactile
-    input) and the proprioceptive embedding.
-    """
-    names = ["rgb", "depth", "mask"][: encoder.n_images]
-    widths = [proj.out_features for proj in encoder.vision_proj]
-    if encoder.taxels is not None:
-        names.append("tactile")
-        widths.append(encoder.taxels.out.out_features)
-    names.append("proprio")
-    widths.append(encoder.latent_dim - sum(widths))
-    out, start = {}, 0
-    for name, w in zip(names, widths, strict=True):
-        out[name] = slice(start, start + w)
-        start += w
-    return out
+    """Which latent dimensions each modality of an ``ObservationEncoder`` writes
+    (:meth:`~tactic.models.encoders.ObservationEncoder.segments`)."""
+    return encoder.segments()
 
 
 def modality_variance(latents: torch.Tensor, segments: dict[str, slice]) -> dict:

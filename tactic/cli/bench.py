@@ -7,6 +7,7 @@ tactic bench planner               # TACTIC-K planning step, and peers side by s
 tactic bench controller --controller tactic --all-full
 tactic bench world-model-gates     # can the world model help the planner? (docs/world_model.md)
 tactic bench world-model-gates --controller tactic-notac --seeds 0 1 --states 40
+tactic bench goal-scale --world-model CKPT --data ROOT --write   # c_goal in m^2
 """
 
 from __future__ import annotations
@@ -78,6 +79,18 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--image-size", type=positive_int, default=64)
     g.add_argument("--no-progress", action="store_true")
     add_checkpoint_options(g)
+    gs = sub.add_parser(
+        "goal-scale",
+        help="fit a world model's latent units per m^2 of end-effector distance",
+        description="Fits goal_scale (tactic.models.goal_scale) on held-out episodes; with "
+        "--write, stores it in the checkpoint, so the hybrid planner weighs c_goal in the units "
+        "of the kinematic position term.",
+    )
+    gs.add_argument("--world-model", required=True, help="world-model checkpoint")
+    gs.add_argument("--data", required=True, help="the dataset it was trained on")
+    gs.add_argument("--split", choices=["val", "train", "all"], default="val")
+    gs.add_argument("--pairs", type=positive_int, default=200, help="frame pairs per episode")
+    gs.add_argument("--write", action="store_true", help="store goal_scale in the checkpoint")
     args = p.parse_args(argv)
     if args.what == "kinematics":
         from tactic.bench.kinematics import bench_kinematics
@@ -97,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         res = _controller(p, args)
     elif args.what == "world-model-gates":
         res = _gates(p, args)
+    elif args.what == "goal-scale":
+        res = _goal_scale(p, args)
     else:
         from tactic.bench.env import bench_env
 
@@ -138,6 +153,27 @@ def _controller(p: VerbParser, args) -> dict:
             res["all_full"] = bench_controller(
                 args.controller, args.steps, task=args.task, hybrid=full, **kw
             )
+    return res
+
+
+def _goal_scale(p: VerbParser, args) -> dict:
+    import torch
+
+    from tactic.models import WorldModel
+    from tactic.models.goal_scale import calibrate
+    from tactic.models.world_model import read_checkpoint
+
+    try:
+        model = WorldModel.load(args.world_model)
+    except (OSError, ValueError) as e:
+        p.error(str(e))
+    res = calibrate(model, args.data, args.split, args.pairs)
+    res["world_model"] = str(args.world_model)
+    if args.write:
+        ckpt = read_checkpoint(args.world_model)
+        ckpt["hyper_parameters"]["goal_scale"] = res["alpha"]
+        torch.save(ckpt, args.world_model)
+        res["written"] = True
     return res
 
 

@@ -425,6 +425,23 @@ class ObservationEncoder(nn.Module):
             self.n_images * vision_dim + (tactile_dim if use_tactile else 0) + proprio_dim
         )
 
+    def segments(self) -> dict[str, slice]:
+        """Which latent dimensions each modality writes, in the order of the concatenation:
+        one projection per image modality (RGB, depth and, with the mask, the proximity
+        mask), the taxel embedding (with tactile input), the proprioceptive embedding."""
+        names = ["rgb", "depth", "mask"][: self.n_images]
+        widths = [proj.out_features for proj in self.vision_proj]
+        if self.taxels is not None:
+            names.append("tactile")
+            widths.append(self.taxels.out.out_features)
+        names.append("proprio")
+        widths.append(self.latent_dim - sum(widths))
+        out, start = {}, 0
+        for name, w in zip(names, widths, strict=True):
+            out[name] = slice(start, start + w)
+            start += w
+        return out
+
     def forward_tensors(
         self, rgb: Tensor, depth: Tensor, mask: Tensor, tactile: Tensor, q: Tensor, qd: Tensor
     ) -> Tensor:

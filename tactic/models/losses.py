@@ -21,9 +21,33 @@ def context_windows(x: Tensor, L: int) -> Tensor:
     return w.movedim(-1, 2)
 
 
-def latent_sq_error(pred: Tensor, target: Tensor) -> Tensor:
-    """Squared error averaged over the latent dimension: (..., d) -> (...)."""
-    return (pred - target).pow(2).mean(-1)
+def latent_sq_error(pred: Tensor, target: Tensor, weight: Tensor | None = None) -> Tensor:
+    """Squared error averaged over the latent dimension: (..., d) -> (...).
+
+    ``weight`` (d,): per-dimension weights with mean 1 (e.g. :func:`modality_weights`), so the
+    weighted error keeps the scale of the plain one.
+    """
+    sq = (pred - target).pow(2)
+    return (sq * weight).mean(-1) if weight is not None else sq.mean(-1)
+
+
+def modality_weights(segments: dict[str, slice], d: int) -> Tensor:
+    """(d,) per-dimension loss weights that give every modality's block the same total weight.
+
+    A plain mean over dimensions weighs a modality by its width (the image projections are
+    3/4 of the paper's 384 dimensions, proprioception 1/8); with these weights each of the M
+    blocks contributes 1/M of the loss. The weights average to 1.
+
+    Examples:
+        >>> w = modality_weights({"img": slice(0, 6), "prop": slice(6, 8)}, 8)
+        >>> [round(x, 3) for x in w.tolist()], float(w.mean())
+        ([0.667, 0.667, 0.667, 0.667, 0.667, 0.667, 2.0, 2.0], 1.0)
+    """
+    w = torch.zeros(d)
+    for s in segments.values():
+        n = len(range(d)[s])
+        w[s] = d / (len(segments) * n)
+    return w
 
 
 def teacher_forced(step: StepFn, z: Tensor, c: Tensor, L: int) -> Tensor:
@@ -47,6 +71,7 @@ def latent_losses(
     L: int,
     k_roll: int = 2,  # K_roll
     lam: float = 0.25,  # lambda_k
+    weight: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """L_teacher and L_multistep of the paper over a batch of segments.
 
@@ -58,6 +83,7 @@ def latent_losses(
         k_roll, lam: multistep horizon and weight; the k-step autoregressive predictions
             z_hat^<k>_{t+k} (k = 2..K_roll) are formed from every start that fits in the segment
             and averaged over starts (the paper has one start per segment).
+        weight: (d,) per-dimension weights of the squared error (None: a plain mean).
 
     Returns:
         ``(teacher, multistep, z_hat)``: scalar losses (batch means) and the teacher-forced
@@ -67,7 +93,7 @@ def latent_losses(
     H = T - L
     target = z.detach()
     z_hat = teacher_forced(step, z, c, L)
-    teacher = latent_sq_error(z_hat, target[:, L:]).sum(-1).mean()
+    teacher = latent_sq_error(z_hat, target[:, L:], weight).sum(-1).mean()
     multistep = z.new_zeros(())
     win = context_windows(z, L)[:, :H]  # (B, H, L, d): true windows ending at t = L-1 .. T-2
     cw_all = context_windows(c, L)  # (B, T-L+1, L, d_a): action windows starting at s
@@ -79,7 +105,7 @@ def latent_losses(
         win = torch.cat([win[:, :S, 1:], prev[:, :S, None]], dim=2)  # ends at z_hat_{t+k-1}
         cw = cw_all[:, k - 1 : k - 1 + S]
         prev = step(win.flatten(0, 1), cw.flatten(0, 1)).view(B, S, -1)
-        err = latent_sq_error(prev, target[:, L + k - 1 : L + k - 1 + S])
+        err = latent_sq_error(prev, target[:, L + k - 1 : L + k - 1 + S], weight)
         multistep = multistep + lam * err.mean()
     return teacher, multistep, z_hat
 

@@ -157,6 +157,10 @@ class LatentPredictor(nn.Module):
         dim, depth, heads: hidden size, blocks, attention heads.
         predict_delta: predict ``z_hat_{t+1} - z_t`` (zero-initialised head: starts as a copy of
             the last latent) instead of ``z_hat_{t+1}``.
+        action_input: also add a projection of each token's action embedding to the token
+            itself (besides the AdaLN modulation of every block). AdaLN alone starts at zero
+            and, on small data, the trained predictor hardly responds to the actions (issue 14's
+            gates); the additive path gives the actions a direct gradient from the first step.
     """
 
     def __init__(
@@ -169,10 +173,12 @@ class LatentPredictor(nn.Module):
         heads: int = 8,  # attention heads
         mlp_ratio: float = 4.0,
         predict_delta: bool = True,
+        action_input: bool = False,
     ) -> None:
         super().__init__()
         self.context, self.predict_delta = context, predict_delta
         self.inp = nn.Linear(latent_dim, dim)
+        self.act_in = nn.Linear(action_dim, dim) if action_input else None
         self.pos = nn.Parameter(torch.randn(1, context, dim) * 0.02)
         self.blocks = nn.ModuleList(
             [AdaLNBlock(dim, heads, action_dim, mlp_ratio) for _ in range(depth)]
@@ -192,13 +198,18 @@ class LatentPredictor(nn.Module):
         Output (N, l, d_z); token j predicts z_{j+1} from tokens <= j.
         """
         l = self._check_window(z.shape[1])
-        x = self.inp(z) + self.pos[:, :l]
+        x = self._tokens(self.inp(z), c, l)
         mask = self.causal_mask[:l, :l]
         for blk in self.blocks:
             x = blk(x, c, mask)
         sh, sc = self.final_ada(c).chunk(2, dim=-1)
         out = self.out(modulate(self.norm(x), sh, sc))
         return z + out if self.predict_delta else out
+
+    def _tokens(self, proj: Tensor, c: Tensor, l: int) -> Tensor:
+        """Window tokens (N, l, D) from projected latents ``proj`` and action embeddings ``c``."""
+        x = proj + self.pos[:, :l]
+        return x if self.act_in is None else x + self.act_in(c)
 
     def _check_window(self, l: int) -> int:
         if l > self.context:
@@ -213,7 +224,7 @@ class LatentPredictor(nn.Module):
         Equals ``self(z, c)[:, -1]``; computes only what the last token's output needs.
         """
         l = self._check_window(z.shape[1])
-        return self._step_tokens(self.inp(z) + self.pos[:, :l], z[:, -1], c)
+        return self._step_tokens(self._tokens(self.inp(z), c, l), z[:, -1], c)
 
     def _step_tokens(self, x: Tensor, z_last: Tensor, c: Tensor) -> Tensor:
         """Blocks on embedded window tokens x (N, l, D); the last token's prediction (N, d_z)."""
@@ -239,7 +250,8 @@ class LatentPredictor(nn.Module):
         self._check_window(L)
         proj, z_last, out = self.inp(z_context), z_context[:, -1], []
         for i in range(H):
-            z_last = self._step_tokens(proj + self.pos[:, :L], z_last, c[:, i : i + L])
+            ci = c[:, i : i + L]
+            z_last = self._step_tokens(self._tokens(proj, ci, L), z_last, ci)
             out.append(z_last)
             proj = torch.cat([proj[:, 1:], self.inp(z_last)[:, None]], dim=1)
         return torch.stack(out, dim=1)

@@ -64,6 +64,7 @@ from tactic.models.losses import (
     f1_from_histogram,
     latent_losses,
     latent_sq_error,
+    modality_weights,
     variance_hinge,
 )
 from tactic.models.predictor import ActionEncoder, LatentPredictor, infer_size
@@ -76,6 +77,7 @@ _NON_ARCH = {
     "action_mean", "action_std", "qd_std", "lr", "backbone_lr", "weight_decay", "cosine",
     "k_roll", "rollout_weight", "contact_weight", "joint_weight", "var_weight", "var_target",
     "contact_threshold", "contact_pos_weight", "backbone_path", "freeze_backbone",
+    "modality_balance", "goal_scale",
 }  # fmt: skip
 
 
@@ -314,15 +316,23 @@ class WorldModel(pl.LightningModule):
             concatenation is z_t. use_tactile/use_mask: False for the ablations.
 
     Args (dynamics, C3): context (L), horizon (H, for validation rollouts), action_dim (d_a),
-        pred_dim/pred_depth/pred_heads (predictor size).
+        pred_dim/pred_depth/pred_heads (predictor size), action_input (the action embedding is
+        also added to each token, see :class:`~tactic.models.predictor.LatentPredictor`).
 
     Args (loss): k_roll, rollout_weight (K_roll, lambda_k); contact_weight, joint_weight
         (decoder terms on encoded and predicted latents); var_weight, var_target (collapse guard:
-        hinge on the per-dimension std of z, VICReg-style); contact_threshold (f_min, N);
+        hinge on the per-dimension std of z, VICReg-style); modality_balance (weigh each
+        modality's latent block equally in the latent losses instead of by its width);
+        contact_threshold (f_min, N);
         contact_pos_weight (weight of the rare positive class in the contact BCE).
 
     Args (optimisation): lr, weight_decay (AdamW), backbone_lr (None: lr), cosine (cosine decay
         over the run).
+
+    Args (calibration): goal_scale, latent units of ``mean_d (z - z_g)^2`` per m^2 of
+        end-effector distance, fitted after training by ``tactic bench goal-scale --write``
+        (:mod:`tactic.models.goal_scale`); the hybrid planner then weighs c_goal in the units of
+        the kinematic position term.
     """
 
     # a tiny configuration for tests and docs (d_z = 3 * 16 + 24 + 24 = 96)
@@ -364,6 +374,7 @@ class WorldModel(pl.LightningModule):
         pred_dim: int = 384,  # predictor hidden size
         pred_depth: int = 6,  # predictor blocks
         pred_heads: int = 8,  # predictor attention heads
+        action_input: bool = False,  # also add phi_act(a_j) to token j (not only AdaLN)
         # decoders psi
         contact_hidden: tuple[int, ...] = (64, 32),  # psi_force hidden dims
         joint_hidden: tuple[int, ...] = (128, 128),
@@ -376,12 +387,16 @@ class WorldModel(pl.LightningModule):
         joint_weight: float = 1.0,
         var_weight: float = 1.0,
         var_target: float = 1.0,
+        modality_balance: bool = False,  # each modality's block weighs 1/M in the latent loss
         # optimisation
         lr: float = 5e-4,  # AdamW learning rate (predictor)
         backbone_lr: float | None = None,
         weight_decay: float = 0.01,
         cosine: bool = False,
         dinov3_config: dict | None = None,  # filled in automatically; rebuilds DINOv3 on load
+        # latent units per m^2 of end-effector distance (tactic.models.goal_scale; None: not
+        # calibrated, c_goal stays in latent units)
+        goal_scale: float | None = None,
     ) -> None:
         super().__init__()
         action_mean, action_std, qd_std = _floats(action_mean), _floats(action_std), _floats(qd_std)
@@ -422,7 +437,10 @@ class WorldModel(pl.LightningModule):
         d_z = self.encoder.latent_dim
         self.latent_dim = d_z
         self.action_encoder = ActionEncoder(action_dim, n_dof, action_mean, action_std)
-        self.predictor = LatentPredictor(d_z, action_dim, context, pred_dim, pred_depth, pred_heads)
+        self.predictor = LatentPredictor(d_z, action_dim, context, pred_dim, pred_depth, pred_heads,
+                                         action_input=action_input)  # fmt: skip
+        w = modality_weights(self.encoder.segments(), d_z) if modality_balance else None
+        self.register_buffer("latent_weight", w, persistent=False)
         self.contact_decoder = ContactDecoder(d_z, n_taxels, contact_hidden)
         self.joint_decoder = JointDecoder(d_z, n_dof, joint_hidden)
         self._val: dict[str, Tensor] = {}
@@ -507,7 +525,7 @@ class WorldModel(pl.LightningModule):
         z = self.encode(batch)  # (B, T, d_z)
         c = self.embed_actions(batch.get(keys.ACTION))  # (B, T, d_a)
         teacher, multistep, z_hat = latent_losses(
-            self.predictor.step, z, c, L, hp.k_roll, hp.rollout_weight
+            self.predictor.step, z, c, L, hp.k_roll, hp.rollout_weight, self.latent_weight
         )
         labels = (batch.get(keys.TACTILE) > hp.contact_threshold).float()  # (B, T, n_taxels)
         sincos = joints_to_sincos(batch.get(keys.Q))  # (B, T, 2 n_dof)

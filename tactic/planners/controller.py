@@ -485,7 +485,8 @@ def _hybrid(
         terminal = value_terminal(iql, hcfg.lambda_v)
     coll = _self_collision(self_collision, robot, dtype, device)
     model = HybridRollout(robot, world, draft_model, hcfg, dt=mcfg.dt, f_min=mcfg.shaping.f_min)
-    cost_fn = HybridCost(robot, KinematicCost(robot, ccfg, coll), hcfg, use_ee=use_kinematics)
+    cost_fn = HybridCost(robot, KinematicCost(robot, ccfg, coll), hcfg, use_ee=use_kinematics,
+                         goal_scale=world.hparams.get("goal_scale"))  # fmt: skip
     return _module(goal, MPPI(robot, model, cost_fn, mcfg, terminal=terminal))
 
 

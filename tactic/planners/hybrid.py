@@ -66,7 +66,10 @@ class HybridConfig:
     tau_draft: float = 0.1
     t_full: int = 4  # T_full, steps scored by the full model after a large draft error
     contact_prob: float = 0.5  # decoded probability above which a taxel is in contact
-    w_goal: float = 10.0  # w_goal, on the per-dimension mean of ||z_hat - z_g||^2
+    # w_goal, on the per-dimension mean of ||z_hat - z_g||^2; for a world model with a fitted
+    # goal_scale, on that mean / (goal_scale sigma_p^2): the units of the kinematic position term
+    # (there w_goal = lambda_ee = 10 weighs a latent distance like the same end-effector distance)
+    w_goal: float = 10.0
     lambda_v: float = 0.1  # lambda_V, terminal value weight
 
 
@@ -273,10 +276,17 @@ class HybridCost:
         robot: kinematics. kinematic: the :class:`KinematicCost` (weights, k_spr, F_safe).
         cfg: latent weights. use_ee: keep the end-effector tracking term (False for
             TACTIC-L, whose goal is the latent goal).
+        goal_scale: the world model's latent units per m^2 of end-effector distance
+            (:mod:`tactic.models.goal_scale`); None keeps c_goal in latent units.
     """
 
     def __init__(
-        self, robot, kinematic: KinematicCost, cfg: HybridConfig | None = None, use_ee: bool = True
+        self,
+        robot,
+        kinematic: KinematicCost,
+        cfg: HybridConfig | None = None,
+        use_ee: bool = True,
+        goal_scale: float | None = None,
     ) -> None:
         self.robot, self.kin, self.cfg, self.use_ee = (
             robot,
@@ -284,6 +294,9 @@ class HybridCost:
             cfg or HybridConfig(),
             use_ee,
         )
+        if goal_scale is not None and not goal_scale > 0:
+            raise ValueError(f"goal_scale must be positive, got {goal_scale}")
+        self.goal_scale = goal_scale
 
     def terms(self, rollout: TensorDictBase, state: TensorDictBase) -> dict[str, torch.Tensor]:
         out = self.kin.terms(rollout, state)
@@ -306,11 +319,20 @@ class HybridCost:
                 f_max=c.f_max,
             )
         if R_Z_GOAL in rollout.keys():
-            # mean over latent dimensions: the scale of ||z - z_g||^2 grows with d_z
-            out["goal"] = self.cfg.w_goal * (
-                rollout.get(R_LATENT) - rollout.get(R_Z_GOAL)
-            ).square().mean(-1)
+            out["goal"] = self.goal_term(rollout)
         return out
+
+    def goal_term(self, rollout: TensorDictBase) -> torch.Tensor:
+        """``w_goal c_goal`` per step (N, H) from the rollout's latents and goal latent.
+
+        c_goal is the mean over latent dimensions of ``(z_hat - z_g)^2`` (the sum grows with
+        d_z); with ``goal_scale`` it is divided by ``goal_scale sigma_p^2``, the units of the
+        kinematic position term ``||p - p_g||^2 / sigma_p^2``.
+        """
+        c_goal = (rollout.get(R_LATENT) - rollout.get(R_Z_GOAL)).square().mean(-1)
+        if self.goal_scale is not None:
+            c_goal = c_goal / (self.goal_scale * self.kin.cfg.sigma_p**2)
+        return self.cfg.w_goal * c_goal
 
     def __call__(self, rollout: TensorDictBase, state: TensorDictBase) -> torch.Tensor:
         return torch.stack(list(self.terms(rollout, state).values())).sum(0)

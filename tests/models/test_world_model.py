@@ -312,3 +312,62 @@ def test_draft_model_learns_to_imitate_and_round_trips(wm_checkpoint, wm_data, t
         torch.testing.assert_close(
             loaded.full.rollout(z[:, :3], u), full.rollout(z[:, :3], u), rtol=0, atol=1e-5
         )
+
+
+def test_action_input_path_conditions_the_predictions_without_adaln():
+    """With ``action_input`` the actions reach the tokens directly: even with every AdaLN
+    modulation zeroed, other actions give other predictions; step, rollout and the all-token
+    forward agree."""
+    f, enc = _predictor(action_input=True), ActionEncoder(action_dim=4, n_dof=7)
+    _randomize(f)
+    for blk in f.blocks:
+        torch.nn.init.zeros_(blk.ada[1].weight)
+        torch.nn.init.zeros_(blk.ada[1].bias)
+    torch.nn.init.zeros_(f.final_ada[1].weight)
+    z = torch.randn(1, 3, 12).expand(2, -1, -1)
+    u = torch.randn(1, 10, 7).repeat(2, 1, 1)
+    u[1, 2:] += 1.0
+    c = enc(u)
+    out = f.rollout(z, c)
+    assert (out[0] - out[1]).abs().amax(-1).min() > 1e-4
+    torch.testing.assert_close(out, sliding_window_rollout(lambda zz, cc: f(zz, cc)[:, -1], z, c))
+    torch.testing.assert_close(f.step(z, c[:, :3]), f(z, c[:, :3])[:, -1])
+
+
+def test_modality_weights_balance_the_latent_loss():
+    from tactic.models.losses import latent_sq_error, modality_weights
+
+    seg = {"a": slice(0, 6), "b": slice(6, 8)}
+    w = modality_weights(seg, 8)
+    assert float(w.mean()) == pytest.approx(1.0)
+    pred, target = torch.zeros(8), torch.zeros(8)
+    target[:6] = 1.0  # all error in the wide block: half of the loss, not 6/8
+    assert float(latent_sq_error(pred, target, w)) == pytest.approx(0.5)
+    assert float(latent_sq_error(pred, target)) == pytest.approx(0.75)
+    m = WorldModel(**WorldModel.TINY, image_size=16, n_dof=7, n_taxels=22, modality_balance=True)
+    segs = m.encoder.segments()
+    assert sum(len(range(m.latent_dim)[s]) for s in segs.values()) == m.latent_dim
+    for s in segs.values():  # each block's weights sum to d_z / M
+        assert float(m.latent_weight[s].sum()) == pytest.approx(m.latent_dim / len(segs))
+
+
+def test_goal_scale_fit_recovers_a_known_factor_and_reads_episodes():
+    from tactic.models.goal_scale import episode_pairs, fit_goal_scale
+
+    d2 = torch.rand(500) * 0.2
+    fit = fit_goal_scale(4.0 * d2 + 0.01 * torch.randn(500), d2)
+    assert fit["alpha"] == pytest.approx(4.0, rel=0.02) and fit["r2"] > 0.99
+    assert fit["spearman"] > 0.95
+    with pytest.raises(ValueError, match="two frame pairs"):
+        fit_goal_scale(torch.zeros(3), torch.zeros(3))
+    m = WorldModel(**WorldModel.TINY, image_size=16, n_dof=7, n_taxels=22).eval()
+    ep = synthetic_batch(1, 12, image_size=16)[0]
+    ep.set(keys.EE_POS, torch.randn(12, 3))
+    lat, ee = episode_pairs(m, [ep], pairs_per_episode=30)
+    z = m.encode(ep)
+    p = ep.get(keys.EE_POS)
+    # every pair is a pair of distinct frames of the episode, with its true distances
+    sq = (z[:, None] - z[None]).square().mean(-1)
+    pe = (p[:, None] - p[None]).square().sum(-1)
+    hits = [((sq - a).abs() < 1e-5) & ((pe - b).abs() < 1e-6) for a, b in zip(lat, ee, strict=True)]
+    assert all(bool((h & ~torch.eye(12, dtype=torch.bool)).any()) for h in hits)

@@ -297,3 +297,23 @@ def test_compression_scan_matches_the_step_by_step_spring_with_onsets():
     st = onset[:, None, :] <= torch.arange(H)[None, :, None]
     new = torch.where(st, compression(delta0, torch.where(st, dx, 0.0)), 0.0)
     torch.testing.assert_close(new, torch.stack(ref, 1), rtol=0, atol=1e-12)
+
+
+def test_goal_scale_puts_c_goal_in_the_units_of_the_position_term(robot32, models):
+    """With goal_scale alpha, c_goal = w_goal mean_d(z - z_g)^2 / (alpha sigma_p^2): a latent
+    distance equal to alpha * d^2 costs what the kinematic term charges for distance d."""
+    full, _ = models
+    kin = KinematicCost(robot32)
+    N, H, d = 3, 4, full.latent_dim
+    z = torch.randn(N, H, d)
+    zg = torch.randn(d)
+    td = TensorDict({R_LATENT: z, "z_goal": zg.expand(N, H, d)}, batch_size=[N, H])
+    plain = HybridCost(robot32, kin)
+    scaled = HybridCost(robot32, kin, goal_scale=2.5)
+    c = (z - zg).square().mean(-1)
+    sigma = kin.cfg.sigma_p
+    for cost, want in ((plain, 10.0 * c), (scaled, 10.0 * c / (2.5 * sigma**2))):
+        out = cost.goal_term(td)
+        torch.testing.assert_close(out, want)
+    with pytest.raises(ValueError, match="positive"):
+        HybridCost(robot32, kin, goal_scale=0.0)
