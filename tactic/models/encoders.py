@@ -322,6 +322,11 @@ class ProprioEncoder(nn.Module):
     """Joint state -> embedding: an MLP on (sin q, cos q, qd / qd_std), (N, 3 n_dof).
 
     ``n_dof`` is the robot's joint count; None takes it from the length of ``qd_std``.
+    With ``raw``, the MLP's input features themselves are appended to its output
+    (``out_dim + 3 n_dof`` wide): a lossless, untrainable copy of the joint state. Trained end to
+    end with the latent-prediction loss alone, the MLP keeps what is easiest to predict (qd, set
+    by the action) and drops q: a fresh decoder recovered q no better than the mean from a
+    model trained so (issue 14); the raw features cannot collapse.
     """
 
     def __init__(
@@ -330,9 +335,12 @@ class ProprioEncoder(nn.Module):
         hidden: int = 128,
         n_dof: int | None = None,  # n, joints
         qd_std: Sequence[float] | None = None,  # rad/s, per joint; None: unit scale
+        raw: bool = False,
     ) -> None:
         super().__init__()
         n_dof = infer_size(n_dof, "n_dof", qd_std)
+        self.raw = raw
+        self.out_dim = out_dim + (3 * n_dof if raw else 0)
         std = torch.ones(n_dof) if qd_std is None else torch.as_tensor(qd_std, dtype=torch.float32)
         self.register_buffer("qd_std", std.clamp_min(1e-3))
         self.net = nn.Sequential(
@@ -342,7 +350,8 @@ class ProprioEncoder(nn.Module):
 
     def forward(self, q: Tensor, qd: Tensor) -> Tensor:
         """``q`` (N, n) rad, ``qd`` (N, n) rad/s -> (N, out_dim)."""
-        return self.net(torch.cat([q.sin(), q.cos(), qd / self.qd_std], dim=-1))
+        x = torch.cat([q.sin(), q.cos(), qd / self.qd_std], dim=-1)
+        return torch.cat([self.net(x), x], dim=-1) if self.raw else self.net(x)
 
 
 def preprocess_images(
@@ -381,6 +390,8 @@ class ObservationEncoder(nn.Module):
         n_taxels: taxels of the robot's skin (needed with ``use_tactile``).
         qd_std: per-joint velocity scale for the proprioceptive encoder, rad/s.
         n_dof: joints of the arm; None: the length of ``qd_std``.
+        proprio_raw: append the joint-state features to the proprioceptive embedding
+            (:class:`ProprioEncoder` ``raw``; ``3 n_dof`` more latent dimensions).
 
     ``d_z = n_images * vision_dim + tactile_dim * use_tactile + proprio_dim``; the paper's
     384 is 3 * 96 + 48 + 48. The ablations drop their embeddings, so their d_z is smaller.
@@ -402,6 +413,7 @@ class ObservationEncoder(nn.Module):
         n_taxels: int | None = None,  # N_s
         qd_std: Sequence[float] | None = None,  # rad/s
         n_dof: int | None = None,  # n
+        proprio_raw: bool = False,
     ) -> None:
         super().__init__()
         self.backbone = backbone
@@ -420,9 +432,9 @@ class ObservationEncoder(nn.Module):
             if use_tactile
             else None
         )
-        self.proprio = ProprioEncoder(proprio_dim, n_dof=n_dof, qd_std=qd_std)
+        self.proprio = ProprioEncoder(proprio_dim, n_dof=n_dof, qd_std=qd_std, raw=proprio_raw)
         self.latent_dim = (
-            self.n_images * vision_dim + (tactile_dim if use_tactile else 0) + proprio_dim
+            self.n_images * vision_dim + (tactile_dim if use_tactile else 0) + self.proprio.out_dim
         )
 
     def segments(self) -> dict[str, slice]:

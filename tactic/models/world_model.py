@@ -313,7 +313,9 @@ class WorldModel(pl.LightningModule):
         vit_*: size of the small ViT; pool: ``cls`` | ``mean`` | ``cls_mean``.
         image_resize: resize images to this square size before the backbone (None: keep).
         depth_max: depth scale, m. vision_dim/tactile_dim/proprio_dim: embedding widths; their
-            concatenation is z_t. use_tactile/use_mask: False for the ablations.
+            concatenation is z_t. proprio_raw: the joint-state features themselves also enter z_t
+            (``3 n_dof`` more dimensions; see :class:`~tactic.models.encoders.ProprioEncoder`).
+            use_tactile/use_mask: False for the ablations.
 
     Args (dynamics, C3): context (L), horizon (H, for validation rollouts), action_dim (d_a),
         pred_dim/pred_depth/pred_heads (predictor size), action_input (the action embedding is
@@ -365,6 +367,7 @@ class WorldModel(pl.LightningModule):
         vision_dim: int = 96,  # per image modality; 3 * 96 + 48 + 48 = d_z = 384
         tactile_dim: int = 48,
         proprio_dim: int = 48,
+        proprio_raw: bool = False,  # also (sin q, cos q, qd / qd_std) themselves in z_t
         use_tactile: bool = True,  # False: TACTIC-NoTac
         use_mask: bool = True,  # False (and no tactile): TACTIC-NoTacNoMask
         # latent dynamics F_l (C3)
@@ -433,6 +436,7 @@ class WorldModel(pl.LightningModule):
         self.encoder = ObservationEncoder(
             net, image_size, image_resize, depth_max, vision_dim, tactile_dim, proprio_dim,
             use_tactile, use_mask, n_taxels=n_taxels, qd_std=qd_std, n_dof=n_dof,
+            proprio_raw=proprio_raw,
         )  # fmt: skip
         d_z = self.encoder.latent_dim
         self.latent_dim = d_z

@@ -371,3 +371,17 @@ def test_goal_scale_fit_recovers_a_known_factor_and_reads_episodes():
     pe = (p[:, None] - p[None]).square().sum(-1)
     hits = [((sq - a).abs() < 1e-5) & ((pe - b).abs() < 1e-6) for a, b in zip(lat, ee, strict=True)]
     assert all(bool((h & ~torch.eye(12, dtype=torch.bool)).any()) for h in hits)
+
+
+def test_raw_proprio_features_enter_the_latent_unchanged():
+    from tactic.models.encoders import ProprioEncoder
+
+    enc = ProprioEncoder(out_dim=8, n_dof=7, qd_std=[2.0] * 7, raw=True)
+    q, qd = torch.randn(5, 7), torch.randn(5, 7)
+    out = enc(q, qd)
+    assert out.shape == (5, 8 + 21) and enc.out_dim == 29
+    torch.testing.assert_close(out[:, 8:], torch.cat([q.sin(), q.cos(), qd / 2.0], -1))
+    m = WorldModel(**WorldModel.TINY, image_size=16, n_dof=7, n_taxels=22, proprio_raw=True)
+    assert m.latent_dim == 96 + 21
+    seg = m.encoder.segments()["proprio"]
+    assert len(range(m.latent_dim)[seg]) == 24 + 21
