@@ -392,6 +392,11 @@ class ObservationEncoder(nn.Module):
         n_dof: joints of the arm; None: the length of ``qd_std``.
         proprio_raw: append the joint-state features to the proprioceptive embedding
             (:class:`ProprioEncoder` ``raw``; ``3 n_dof`` more latent dimensions).
+        block_norm: normalise each modality's block of z_t per sample (LayerNorm without
+            affine parameters: zero mean, unit variance over the block's dimensions). Bounds
+            the latent's scale, which otherwise grew without limit under the multistep loss
+            (mean per-dimension variance 0.02 -> 24 in 650 steps), and gives every modality
+            the same share of the latent's energy.
 
     ``d_z = n_images * vision_dim + tactile_dim * use_tactile + proprio_dim``; the paper's
     384 is 3 * 96 + 48 + 48. The ablations drop their embeddings, so their d_z is smaller.
@@ -414,9 +419,11 @@ class ObservationEncoder(nn.Module):
         qd_std: Sequence[float] | None = None,  # rad/s
         n_dof: int | None = None,  # n
         proprio_raw: bool = False,
+        block_norm: bool = False,
     ) -> None:
         super().__init__()
         self.backbone = backbone
+        self.block_norm = block_norm
         self.image_size, self.image_resize, self.depth_max = (
             _pair(image_size),
             image_resize,
@@ -473,6 +480,8 @@ class ObservationEncoder(nn.Module):
         if self.taxels is not None:
             parts.append(self.taxels(tactile))
         parts.append(self.proprio(q, qd))
+        if self.block_norm:
+            parts = [F.layer_norm(x, x.shape[-1:], eps=1e-5) for x in parts]
         return torch.cat(parts, dim=-1)
 
     def forward(self, obs: TensorDictBase) -> Tensor:

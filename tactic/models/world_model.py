@@ -315,6 +315,7 @@ class WorldModel(pl.LightningModule):
         depth_max: depth scale, m. vision_dim/tactile_dim/proprio_dim: embedding widths; their
             concatenation is z_t. proprio_raw: the joint-state features themselves also enter z_t
             (``3 n_dof`` more dimensions; see :class:`~tactic.models.encoders.ProprioEncoder`).
+            block_norm: LayerNorm (no affine) on each modality's block of z_t.
             use_tactile/use_mask: False for the ablations.
 
     Args (dynamics, C3): context (L), horizon (H, for validation rollouts), action_dim (d_a),
@@ -368,6 +369,7 @@ class WorldModel(pl.LightningModule):
         tactile_dim: int = 48,
         proprio_dim: int = 48,
         proprio_raw: bool = False,  # also (sin q, cos q, qd / qd_std) themselves in z_t
+        block_norm: bool = False,  # each modality's block of z_t normalised per sample
         use_tactile: bool = True,  # False: TACTIC-NoTac
         use_mask: bool = True,  # False (and no tactile): TACTIC-NoTacNoMask
         # latent dynamics F_l (C3)
@@ -436,7 +438,7 @@ class WorldModel(pl.LightningModule):
         self.encoder = ObservationEncoder(
             net, image_size, image_resize, depth_max, vision_dim, tactile_dim, proprio_dim,
             use_tactile, use_mask, n_taxels=n_taxels, qd_std=qd_std, n_dof=n_dof,
-            proprio_raw=proprio_raw,
+            proprio_raw=proprio_raw, block_norm=block_norm,
         )  # fmt: skip
         d_z = self.encoder.latent_dim
         self.latent_dim = d_z

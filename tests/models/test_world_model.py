@@ -385,3 +385,12 @@ def test_raw_proprio_features_enter_the_latent_unchanged():
     assert m.latent_dim == 96 + 21
     seg = m.encoder.segments()["proprio"]
     assert len(range(m.latent_dim)[seg]) == 24 + 21
+
+
+def test_block_norm_normalises_every_modality_block_per_sample():
+    m = WorldModel(**WorldModel.TINY, image_size=16, n_dof=7, n_taxels=22, block_norm=True).eval()
+    z = m.encode(synthetic_batch(2, 3, image_size=16)).flatten(0, 1)  # (6, d_z)
+    for s in m.encoder.segments().values():
+        blk = z[:, s]
+        torch.testing.assert_close(blk.mean(-1), torch.zeros(6), atol=1e-5, rtol=0)
+        torch.testing.assert_close(blk.var(-1, unbiased=False), torch.ones(6), atol=1e-2, rtol=0)
