@@ -11,6 +11,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 WORLD_MODEL_CONFIGS = [
     "maze/world_model.yaml",
     "maze/world_model_cpu.yaml",
+    "maze/world_model_cpu_v1.yaml",
     "maze/world_model_notac.yaml",
     "maze/world_model_notacnomask.yaml",
     "maze/draft_cpu.yaml",
