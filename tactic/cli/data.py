@@ -9,6 +9,11 @@ tactic data plan-stats --seeds 100 --out runs/rrt_free_vs_contact.json
 tactic data coverage data/maze_small --states 200 --plot cov.png
                                                   dataset actions and contacts against
                                                   TACTIC-K's candidate batches (JSON)
+tactic data export --format lerobot out/maze_lerobot data/maze_small
+                                                  the dataset in the LeRobotDataset v3.0
+                                                  layout (parquet + mp4; docs/interop.md)
+tactic data import --format lerobot out/maze_lerobot data/maze_back
+                                                  such an export back into our layout
 """
 
 from __future__ import annotations
@@ -56,7 +61,33 @@ def _parser() -> argparse.ArgumentParser:
     cv.add_argument("--f-safe", type=float, default=None, help="N (default: the dataset's)")
     cv.add_argument("--plot", default=None, help="write per-joint histograms (PNG) here")
     cv.add_argument("--out", default=None, help="also write the JSON here")
+    ex = sub.add_parser("export", help="write the dataset in another format (LeRobot v3.0)")
+    ex.add_argument("--format", choices=["lerobot"], default="lerobot")
+    ex.add_argument("out", help="new directory of the exported dataset")
+    ex.add_argument("path", help="our dataset")
+    ex.add_argument("--episodes-per-file", type=int, default=100,
+                    help="episodes per data parquet / mp4 file")  # fmt: skip
+    ex.add_argument("--crf", type=int, default=18, help="H.264 quality of the RGB video (0-51)")
+    im = sub.add_parser("import", help="read an export back into our layout")
+    im.add_argument("--format", choices=["lerobot"], default="lerobot")
+    im.add_argument("src", help="a LeRobot v3.0 dataset written by `tactic data export`")
+    im.add_argument("path", help="new directory of our dataset")
     return p
+
+
+def _export(args) -> None:
+    from rich.progress import Progress
+
+    from tactic.data.lerobot import export_lerobot
+
+    with Progress() as bar:
+        task = bar.add_task("export", total=None)
+        res = export_lerobot(
+            args.path, args.out, episodes_per_file=args.episodes_per_file, crf=args.crf,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )  # fmt: skip
+    log.info("wrote %d episodes, %d frames, %d files to %s", res.episodes, res.frames,
+             len(res.files), res.root)  # fmt: skip
 
 
 def _coverage(args) -> dict:
@@ -131,6 +162,14 @@ def main(argv: list[str] | None = None) -> int:
                 Path(args.out).write_text(json.dumps(res, indent=1))
             brief = {k: v for k, v in res.items() if k not in ("per_seed", "config")}
             print(json.dumps(brief, indent=1))
+        elif args.cmd == "export":
+            _export(args)
+        elif args.cmd == "import":
+            from tactic.data.lerobot import import_lerobot
+            from tactic.data.report import format_info
+
+            import_lerobot(args.src, args.path)
+            print(format_info(EpisodeStore(args.path)))
         elif args.cmd == "coverage":
             rep = _coverage(args)
             if args.out:
