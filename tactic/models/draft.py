@@ -40,6 +40,7 @@ from tactic.models.world_model import (
     load_checked,
     own_hyperparameters,
 )
+from tactic.pretrained import PretrainedMixin
 
 _NON_ARCH = {"teacher", "lr", "weight_decay", "gt_weight", "teacher_hparams"}
 
@@ -54,7 +55,7 @@ def _teacher_sizes(ckpt: dict) -> dict:
     return {"teacher_hparams": {**hp, **sizes}} if sizes else {}
 
 
-class DraftWorldModel(pl.LightningModule):
+class DraftWorldModel(PretrainedMixin, pl.LightningModule):
     """Draft latent predictor trained to imitate a frozen full world model.
 
     Args:
@@ -97,6 +98,11 @@ class DraftWorldModel(pl.LightningModule):
         hp = full.hparams
         self.draft = DraftPredictor(full.latent_dim, hp.action_dim, hp.context, hidden)
         self._val: dict[str, Tensor] = {}
+
+    def pretrained_config(self) -> dict:
+        """The draft's keywords, with the embedded teacher's configuration as its own
+        (:meth:`WorldModel.pretrained_config`, so only WorldModel's keywords)."""
+        return {**super().pretrained_config(), "teacher_hparams": self.full.pretrained_config()}
 
     @classmethod
     def load(cls, path: str | Path, map_location: Any = "cpu") -> DraftWorldModel:

@@ -32,6 +32,7 @@ from torch import nn
 
 from tactic.models.heads import mlp
 from tactic.models.world_model import read_checkpoint
+from tactic.pretrained import PretrainedMixin
 
 VALUE_FORMAT = 1  # bump when a change makes old value checkpoints unloadable
 
@@ -51,7 +52,7 @@ def goal_features(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
     return torch.cat([z, z_goal, z_goal - z], -1)
 
 
-class GoalConditionedIQL(pl.LightningModule):
+class GoalConditionedIQL(PretrainedMixin, pl.LightningModule):
     """IQL critic (+ AWR actor) on latent transitions; ``value(z, z_g)`` for planning.
 
     Args:

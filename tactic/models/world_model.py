@@ -67,6 +67,7 @@ from tactic.models.losses import (
     variance_hinge,
 )
 from tactic.models.predictor import ActionEncoder, LatentPredictor, infer_size
+from tactic.pretrained import PretrainedMixin
 
 log = logging.getLogger(__name__)
 
@@ -291,7 +292,7 @@ def build_backbone(
     return net, legacy, options
 
 
-class WorldModel(pl.LightningModule):
+class WorldModel(PretrainedMixin, pl.LightningModule):
     """Encoders E, action encoder phi_act, predictor F_l and decoders psi, trained end to end.
 
     Args (data, linked from the DataModule by ``tactic fit``):

@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from tactic.checkpoints import SHIPPED, resolve_checkpoint
+from tactic.pretrained import PretrainedMixin
 from tactic.robots import DEFAULT_ROBOT
 
 CHECKPOINT_VERSION = 1  # bump when the checkpoint layout or the feature spec changes
@@ -49,12 +50,14 @@ class SelfCollisionConfig:
     out_scale: float = 0.05  # m per unit of the last layer's output (targets are ~0.1 m)
 
 
-class SelfCollisionNet(nn.Module):
+class SelfCollisionNet(PretrainedMixin, nn.Module):
     """MLP ``q -> minimum signed self-distance``, m.
 
     ``forward`` takes (..., n) joint positions on the net's device in any float dtype; the
     features are computed in the net's dtype and the result is returned in the input's dtype.
     """
+
+    config_class = SelfCollisionConfig  # save_pretrained / from_pretrained rebuild from it
 
     def __init__(self, config: SelfCollisionConfig | None = None) -> None:
         super().__init__()
