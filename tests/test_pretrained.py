@@ -11,7 +11,6 @@ pytest.importorskip("safetensors")
 
 from tactic.models.draft import DraftWorldModel  # noqa: E402
 from tactic.models.value import GoalConditionedIQL  # noqa: E402
-from tactic.models.world_model import WorldModel  # noqa: E402
 from tactic.planners.collision import SelfCollisionConfig, SelfCollisionNet  # noqa: E402
 from tactic.pretrained import CARD_NAME, CONFIG_NAME, WEIGHTS_NAME  # noqa: E402
 from tactic.testing.models import SyntheticWindowDataModule, tiny_world_model  # noqa: E402
