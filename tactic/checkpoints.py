@@ -1,12 +1,16 @@
 """Where checkpoints are found: one function, :func:`resolve_checkpoint`.
 
-The shipped checkpoints sit in the repository's top-level ``checkpoints/`` folder. That folder
-is not part of the installed package, so after a non-editable install (or for a lab's own
-checkpoint store) the directory is named explicitly. The search order is:
+The shipped checkpoints sit in the repository's top-level ``checkpoints/`` folder and travel
+with the installed package as package data (``tactic/shipped``, a link to that folder in the
+checkout; ~22 MB in the wheel), so ``pip install .`` (editable or not) finds them. A lab's own
+checkpoint store is named with ``$TACTIC_CHECKPOINTS`` or ``--checkpoints DIR``. The search
+order is:
 
 1. an explicit path given by the caller (a file; a directory or a missing file is an error);
-2. ``$TACTIC_CHECKPOINTS`` (a directory), if set;
-3. the ``checkpoints/`` folder of a source checkout (next to the ``tactic`` package).
+2. ``$TACTIC_CHECKPOINTS`` (a directory), if set (``--checkpoints DIR`` sets it);
+3. the package's own ``tactic/shipped/`` (the installed copy, or the checkout's link);
+4. the ``checkpoints/`` folder of a source checkout (next to the ``tactic`` package), if it is
+   not the same folder as 3.
 
 Examples:
     >>> from tactic.checkpoints import checkpoint_dirs
@@ -20,6 +24,7 @@ import os
 from pathlib import Path
 
 ENV_VAR = "TACTIC_CHECKPOINTS"
+PACKAGE_DIR = "shipped"  # tactic/shipped: the checkpoints as package data
 
 # the shipped checkpoint of each role, by file name inside a checkpoint directory
 SHIPPED = {
@@ -39,9 +44,10 @@ def checkpoint_dirs() -> list[Path]:
     env = os.environ.get(ENV_VAR)
     if env:
         dirs.append(Path(env).expanduser())
-    source = Path(__file__).resolve().parents[1] / "checkpoints"
-    if source.is_dir():
-        dirs.append(source)
+    here = Path(__file__).resolve().parent
+    for d in (here / PACKAGE_DIR, here.parent / "checkpoints"):
+        if d.is_dir() and d.resolve() not in {p.resolve() for p in dirs}:
+            dirs.append(d)
     return dirs
 
 
@@ -82,6 +88,6 @@ def resolve_checkpoint(path: str | Path | None, role: str, required: bool = True
     searched = ", ".join(str(d) for d in dirs) or "none"
     raise FileNotFoundError(
         f"{role} checkpoint {SHIPPED[role]} not found (searched: {searched}); pass its path, "
-        f"set ${ENV_VAR} to a directory holding it, or train it (checkpoints/*.md and "
+        f"set ${ENV_VAR} (or --checkpoints DIR) to a directory holding it, or train it (checkpoints/*.md and "
         f"configs/ give the commands: tactic fit --config ...)"
     )
