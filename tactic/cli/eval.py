@@ -66,6 +66,14 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
         "default: the task's)",
     )
     p.add_argument("--video", action="store_true", help="record the first episode as mp4")
+    p.add_argument(
+        "--rerun",
+        default=None,
+        metavar="OUT.rrd",
+        help="also log the first episode of each controller to this rerun recording (links, "
+        "taxel forces, contact normals, actions, RGB-D and mask, planned paths; needs "
+        "pip install 'tactic[viz]')",
+    )
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (per worker)")
     p.add_argument(
         "--workers",
@@ -191,6 +199,8 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     summary = write_summary(out, rows, args.task, seeds, command, interrupted=name)
     if interrupted is None and args.video:
         _blind_videos(runs, missing, seeds, out, args.max_steps, ckpts)
+    if interrupted is None and args.rerun:
+        _rerun_episodes(runs, missing, seeds, Path(args.rerun), args.max_steps, ckpts)
     print(markdown_table(summary))
     if args.suite:
         from tactic.eval.files import write_text_atomic
@@ -200,6 +210,39 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
         write_text_atomic(out / "report.md", report)
         print(f"\nsuite report: {out / 'report.md'}")
     return 0 if interrupted is None else interrupted.exit_code
+
+
+def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts) -> None:
+    """The first seed of each run again, in this process, logged to ``path`` (rerun).
+
+    Episodes are seeded and controllers reset, so this is the evaluated episode; the env
+    renders images for the recording even when the controller runs blind.
+    """
+    from tactic.envs import make
+    from tactic.eval.experiment import controller_checkpoints
+    from tactic.eval.rerun_log import RerunLogger
+    from tactic.eval.runner import run_episode
+    from tactic.planners.controller import make_controller
+
+    env_kwargs = {"max_steps": max_steps} if max_steps else {}
+    logger = None
+    try:
+        for r in runs:
+            if r.label in missing:
+                continue
+            env = make(r.task, seed=seeds[0], images=True, **env_kwargs)
+            task = env.task
+            if logger is None:
+                logger = RerunLogger(path, env.robot, task.f_safe, task.f_min, task.control_dt)
+            ctrl = make_controller(
+                r.controller, task=task, **controller_checkpoints(r.controller, ckpts)
+            )
+            run_episode(env, ctrl, seeds[0], on_step=logger.episode(r.label))
+            env.close()
+    finally:
+        if logger is not None:
+            logger.close()
+            log.info("wrote %s (open it with: rerun %s)", path, path)
 
 
 def _blind_videos(runs, missing, seeds, out: Path, max_steps, ckpts) -> None:

@@ -66,8 +66,19 @@ class EpisodeTrace:
         }
 
 
-def run_episode(env, controller, seed: int, record_frames: bool = False) -> EpisodeTrace:
-    """Run one seeded episode to success or timeout."""
+def run_episode(
+    env,
+    controller,
+    seed: int,
+    record_frames: bool = False,
+    on_step: Callable[[int, object, object], None] | None = None,
+) -> EpisodeTrace:
+    """Run one seeded episode to success or timeout.
+
+    ``on_step(t, td, controller)`` (e.g. :meth:`tactic.eval.rerun_log.RerunLogger.episode`)
+    is called at each step with the observation ``o_t`` holding its chosen action, before the
+    env executes it.
+    """
     task = env.task
     env.set_seed(seed)
     td = env.reset()
@@ -82,6 +93,8 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
         controller(td)
         tr.plan_ms.append((time.perf_counter() - t) * 1e3)
         tr.actions.append(td.get(keys.ACTION).cpu().numpy().copy())
+        if on_step is not None:
+            on_step(tr.steps, td, controller)
         out = env.step(td)["next"]
         tr.forces.append(out.get(keys.TACTILE).cpu().numpy())
         tr.goal_dist.append(float(out.get(keys.GOAL_DIST)))
