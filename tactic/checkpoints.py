@@ -12,6 +12,13 @@ order is:
 4. the ``checkpoints/`` folder of a source checkout (next to the ``tactic`` package), if it is
    not the same folder as 3.
 
+A task's learned models live in a subfolder named by its :class:`~tactic.envs.task.TaskSpec`
+(``checkpoints="maze"`` for the redesigned Maze; the original ``maze-v0``'s are at the top
+level). With such a ``group``, the task-specific roles (:data:`TASK_ROLES`: world models,
+draft, value) are looked up in ``<dir>/<group>/`` only, so a model trained on another task is
+never picked up by accident; the other roles (the robot's self-collision net, ...) fall back
+to the top level.
+
 Examples:
     >>> from tactic.checkpoints import checkpoint_dirs
     >>> isinstance(checkpoint_dirs(), list)
@@ -38,8 +45,37 @@ SHIPPED = {
 }
 
 
-def checkpoint_dirs() -> list[Path]:
-    """The directories searched for shipped checkpoints, in order."""
+# roles trained on one task's data: with a task group they are searched in its subfolder only
+TASK_ROLES = frozenset(
+    {"world_model", "world_model_notac", "world_model_notacnomask", "draft", "value"}
+)
+
+
+def checkpoint_dirs(group: str | None = None, role: str | None = None) -> list[Path]:
+    """The directories searched for shipped checkpoints, in order.
+
+    Args:
+        group: a task's checkpoint subfolder (``TaskSpec.checkpoints``); each base directory's
+            ``<group>/`` is searched before it, and instead of it for a ``role`` in
+            :data:`TASK_ROLES` (except ``$TACTIC_CHECKPOINTS``, the user's own store, whose
+            top level is always searched).
+        role: the role looked up (only matters with ``group``).
+    """
+    bases = _base_dirs()
+    if group is None:
+        return bases
+    env = os.environ.get(ENV_VAR)
+    explicit = Path(env).expanduser() if env else None
+    out = []
+    for d in bases:
+        out.append(d / group)
+        # a directory the user named is searched at its top level too (their own store)
+        if role not in TASK_ROLES or d == explicit:
+            out.append(d)
+    return out
+
+
+def _base_dirs() -> list[Path]:
     dirs = []
     env = os.environ.get(ENV_VAR)
     if env:
@@ -63,13 +99,17 @@ def check_file(path: str | Path, what: str = "checkpoint") -> Path:
     return p
 
 
-def resolve_checkpoint(path: str | Path | None, role: str, required: bool = True) -> Path | None:
+def resolve_checkpoint(
+    path: str | Path | None, role: str, required: bool = True, group: str | None = None
+) -> Path | None:
     """The checkpoint file to load for ``role`` (a key of :data:`SHIPPED`).
 
     Args:
         path: an explicit file; takes precedence and must exist.
         role: which shipped checkpoint to look for when ``path`` is None.
         required: when False and ``path`` is None, a missing shipped file gives None.
+        group: the task's checkpoint subfolder (``TaskSpec.checkpoints``; see
+            :func:`checkpoint_dirs`).
 
     Raises:
         FileNotFoundError: with the searched directories and how to provide the file.
@@ -78,7 +118,7 @@ def resolve_checkpoint(path: str | Path | None, role: str, required: bool = True
         return check_file(path, f"{role} checkpoint")
     if role not in SHIPPED:
         raise KeyError(f"unknown checkpoint role {role!r}; known roles: {sorted(SHIPPED)}")
-    dirs = checkpoint_dirs()
+    dirs = checkpoint_dirs(group, role)
     for d in dirs:
         p = d / SHIPPED[role]
         if p.is_file():
@@ -86,8 +126,10 @@ def resolve_checkpoint(path: str | Path | None, role: str, required: bool = True
     if not required:
         return None
     searched = ", ".join(str(d) for d in dirs) or "none"
+    if group is not None and role in TASK_ROLES:
+        searched += f" (the {group!r} subfolders: a {role} trained on this task's data)"
     raise FileNotFoundError(
         f"{role} checkpoint {SHIPPED[role]} not found (searched: {searched}); pass its path, "
-        f"set ${ENV_VAR} (or --checkpoints DIR) to a directory holding it, or train it (checkpoints/*.md and "
-        f"configs/ give the commands: tactic fit --config ...)"
+        f"set ${ENV_VAR} (or --checkpoints DIR) to a directory holding it, or train it "
+        f"(checkpoints/*.md and configs/ give the commands: tactic fit --config ...)"
     )

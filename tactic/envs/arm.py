@@ -222,6 +222,7 @@ class ArmEnv(EnvBase):
             f_min=cfg.f_min,
             max_steps=cfg.max_steps,
             goal_keys=tuple(self.goal_spec()),
+            checkpoints=getattr(cfg, "checkpoints", None),
         )
 
     # ------------------------------------------------------------------ specs

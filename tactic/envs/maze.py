@@ -82,6 +82,9 @@ class MazeConfig(ArmConfig):
     scene: MazeSceneConfig = field(default_factory=MazeSceneConfig)
     skin_layout: str | None = "sim"  # the simulated skin over every link (docs/tasks.md)
     max_steps: int = 2400  # 60 s episodes
+    # subfolder of a checkpoint directory holding the models trained on this Maze (None: the
+    # top level, where the models of the original Maze live)
+    checkpoints: str | None = "maze"
     dynamic: bool = False  # move the four central poles
     success_pos: float = 0.04  # m
     success_rot: float = 0.35  # rad (20 deg)
@@ -500,6 +503,7 @@ VERSIONS: dict[str, dict] = {
         "goal_yaw": (0.0, 0.0),
         "dyn_amplitude": 0.03,
         "dyn_speed": 0.01,
+        "checkpoints": None,
     },
 }
 

@@ -26,6 +26,8 @@ class TaskSpec:
         max_steps: episode cap in control steps.
         goal_keys: the goal entries a controller reads (the goal need not be an EE pose).
         skin: the robot's taxel layout, so a controller loads the same skin as the task.
+        checkpoints: the subfolder of a checkpoint directory with the learned models of this
+            task (:func:`tactic.checkpoints.resolve_checkpoint`); None: the top level.
     """
 
     name: str
@@ -38,6 +40,7 @@ class TaskSpec:
     max_steps: int = 1200
     goal_keys: tuple = field(default_factory=tuple)
     skin: str | None = None  # taxel layout name (tactic.robots.SKIN_LAYOUTS); None: default
+    checkpoints: str | None = None  # checkpoint subfolder of the task's learned models
 
     @property
     def control_hz(self) -> float:

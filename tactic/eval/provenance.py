@@ -67,12 +67,15 @@ def source_sha256() -> str:
     return h.hexdigest()
 
 
-def checkpoint_files(learned: bool, checkpoints: dict[str, str], robot: str) -> dict[str, Path]:
+def checkpoint_files(
+    learned: bool, checkpoints: dict[str, str], robot: str, group: str | None = None
+) -> dict[str, Path]:
     """The checkpoint files a controller may load: role -> file.
 
     Args:
         learned: whether the controller is a learned (world-model) variant.
         robot: the task's robot (its self-collision classifier is shipped per robot).
+        group: the task's checkpoint subfolder (``TaskSpec.checkpoints``).
         checkpoints: the explicit files (``world_model``, ``draft``, ``value``,
             ``self_collision``) given to ``make_controller``.
 
@@ -92,7 +95,11 @@ def checkpoint_files(learned: bool, checkpoints: dict[str, str], robot: str) -> 
             files[option] = Path(checkpoints[option])
             continue
         for role in roles:
-            p = resolve_checkpoint(None, role, required=False) if role in SHIPPED else None
+            p = (
+                resolve_checkpoint(None, role, required=False, group=group)
+                if role in SHIPPED
+                else None
+            )
             if p is not None:
                 files[role] = p
     return files

@@ -438,7 +438,8 @@ def _hybrid(
     dtype = torch.float32
     goal, robot, mcfg, ccfg = _setup(task, robot, mppi, cost, use_shaping, use_qp, dtype, device)
     hcfg = dataclasses.replace(hybrid or HybridConfig(), use_kinematics=use_kinematics)
-    world_path = resolve_checkpoint(world_model, role)
+    group = task.checkpoints if task is not None else None  # the task's model subfolder
+    world_path = resolve_checkpoint(world_model, role, group=group)
     world = WorldModel.load(world_path, map_location=device)
     check_modalities(world, role, world_path)
     n_taxels = world.hparams.get("n_taxels", robot.n_taxels)
@@ -453,7 +454,7 @@ def _hybrid(
     # the ablation models have no draft distilled from them
     if role == "world_model" and draft is not False:
         draft_path = resolve_checkpoint(
-            None if draft is True else draft, "draft", required=draft is not None
+            None if draft is True else draft, "draft", required=draft is not None, group=group
         )
         if draft_path is not None:
             candidate = DraftWorldModel.load(draft_path, map_location=device)
@@ -479,7 +480,7 @@ def _hybrid(
     own_value = value is not None or role == "world_model"
     value_path = None
     if use_value and own_value:
-        value_path = resolve_checkpoint(value, "value", required=False)
+        value_path = resolve_checkpoint(value, "value", required=False, group=group)
     if value_path is not None:
         iql = GoalConditionedIQL.load(value_path, latent_dim=world.latent_dim, map_location=device)
         terminal = value_terminal(iql, hcfg.lambda_v)
