@@ -225,11 +225,20 @@ def test_bench_ab_compares_a_git_ref_with_the_working_tree(tmp_path):
     assert all(o["ref_ops"] > 50 and o["new_ops"] > 50 for o in ops)
 
 
-def test_eval_suite_reports_variants_whose_models_do_not_fit_the_task(tmp_path):
-    """On the redesigned Maze (168-pad skin) the shipped 22-taxel models are reported, not run."""
+def test_eval_suite_reports_variants_whose_models_do_not_fit_the_task(tmp_path, monkeypatch):
+    """A learned variant without a model of the task's own (here: a store holding only the
+    original Maze's models at its top level) is reported, not run; the others run."""
+    import tactic.checkpoints as ck
+
+    store = tmp_path / "store"
+    store.mkdir()
+    for f in ck._base_dirs()[0].iterdir():
+        if f.is_file():
+            (store / f.name).symlink_to(f.resolve())
+    monkeypatch.setattr(ck, "_base_dirs", lambda: [store])
     out = tmp_path / "sanity"
     args = ["eval", "--suite", "maze-ablations", "--episodes", "1", "--max-steps", "2"]
     assert main([*args, "--seed", "5", "--out", str(out)]) == 0
     report = (out / "report.md").read_text()
     assert "| tactic-k | 1 |" in report
-    assert "**tactic not run**" in report and "another skin layout" in report
+    assert "**tactic not run**" in report and "'maze' subfolders" in report

@@ -22,6 +22,8 @@ VERBS = {
     "bench": ("tactic.cli.bench", "timing benchmarks (JSON on stdout)"),
     "collect": ("tactic.cli.collect", "record an offline dataset (expert + random-play episodes)"),
     "data": ("tactic.cli.data", "inspect datasets: info, stats, RRT free-vs-contact statistics"),
+    "skin": ("tactic.cli.skin", "tactile skin: driver, board simulator, calibration, benchmark"),
+    "run": ("tactic.cli.run", "run a controller on a robot (mujoco or kinova) at 40 Hz"),
 }
 
 
