@@ -60,7 +60,7 @@ def _cli_class():
                     "data.stats", f"model.init_args.{fn.__name__}", compute_fn=fn,
                     apply_on="instantiate",
                 )  # fmt: skip
-            for name in ("image_size", "n_taxels", "context", "horizon", "latent_dim"):
+            for name in ("image_size", "n_taxels", "context", "horizon", "latent_dim", "qd_max"):
                 parser.link_arguments(
                     f"data.{name}", f"model.init_args.{name}", apply_on="instantiate"
                 )

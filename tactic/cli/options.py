@@ -32,6 +32,7 @@ CHECKPOINT_OPTIONS = {
     "draft": ("--draft", "draft-model checkpoint (two-fidelity planning)"),
     "value": ("--value", "IQL value checkpoint (terminal value)"),
     "self_collision": ("--self-collision", "self-collision classifier (the c_coll cost)"),
+    "tdmpc2": ("--tdmpc2", "TD-MPC2 baseline checkpoint (the tdmpc2 controller)"),
 }
 
 
