@@ -18,10 +18,10 @@ trainer:
         name: tdmpc2
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args:                # every 50 steps (a time-limited run keeps its latest weights)
+      init_args:                # often: a time-limited run keeps its latest weights
         save_last: true
         save_top_k: 1
-        every_n_train_steps: 50
+        every_n_train_steps: 20  # optimizer steps: two per batch (model, policy)
         save_weights_only: true
 model:
   class_path: tactic.baselines.tdmpc2.TDMPC2
