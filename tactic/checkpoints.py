@@ -30,6 +30,7 @@ SHIPPED = {
     "value": "value_iql.ckpt",
     "self_collision_kinova3": "self_collision_kinova3.pt",
     "k_spr_maze": "k_spr_maze.json",
+    "diffusion_policy": "diffusion_policy_maze.ckpt",
 }
 
 

@@ -7,6 +7,7 @@ controller (``tactic eval``, ``tactic demo``, ``tactic bench controller``):
     --draft FILE         draft-model checkpoint (two-fidelity planning)
     --value FILE         IQL value checkpoint (terminal value)
     --self-collision FILE  self-collision classifier (c_coll)
+    --diffusion-policy FILE  Diffusion Policy checkpoint (the diffusion-policy baseline)
     --checkpoints DIR    where the shipped-name checkpoints are looked up first
                          (as $TACTIC_CHECKPOINTS; see tactic.checkpoints)
 
@@ -32,6 +33,7 @@ CHECKPOINT_OPTIONS = {
     "draft": ("--draft", "draft-model checkpoint (two-fidelity planning)"),
     "value": ("--value", "IQL value checkpoint (terminal value)"),
     "self_collision": ("--self-collision", "self-collision classifier (the c_coll cost)"),
+    "diffusion_policy": ("--diffusion-policy", "Diffusion Policy checkpoint (diffusion-policy)"),
 }
 
 
@@ -65,8 +67,8 @@ nonnegative_int = _int_at_least(0, "non-negative")
 
 
 def add_checkpoint_options(parser: argparse.ArgumentParser) -> None:
-    """Add ``--world-model``, ``--draft``, ``--value``, ``--self-collision`` and
-    ``--checkpoints`` to ``parser`` (one group)."""
+    """Add ``--world-model``, ``--draft``, ``--value``, ``--self-collision``,
+    ``--diffusion-policy`` and ``--checkpoints`` to ``parser`` (one group)."""
     g = parser.add_argument_group(
         "checkpoints",
         "files the controllers load; by default the shipped ones, looked up in --checkpoints, "

@@ -110,7 +110,9 @@ def prepare_jobs(
                 log.error("%s skipped: %s", run.label, e)
                 prepared.missing[run.label] = str(e)
                 continue
-            files = checkpoint_files(CONTROLLERS[run.controller].uses_images, ckpts, spec.robot)
+            roles = CONTROLLERS.entry(run.controller).meta.get("checkpoint_roles")
+            files = checkpoint_files(CONTROLLERS[run.controller].uses_images, ckpts, spec.robot,
+                                     roles)  # fmt: skip
             built[run.controller] = {role: sha256_file(p) for role, p in files.items()}
         images = CONTROLLERS[run.controller].uses_images
         env_options = {k: v for k, v in env_kwargs if k != "max_steps"}

@@ -67,7 +67,9 @@ def source_sha256() -> str:
     return h.hexdigest()
 
 
-def checkpoint_files(learned: bool, checkpoints: dict[str, str], robot: str) -> dict[str, Path]:
+def checkpoint_files(
+    learned: bool, checkpoints: dict[str, str], robot: str, roles: dict | None = None
+) -> dict[str, Path]:
     """The checkpoint files a controller may load: role -> file.
 
     Args:
@@ -75,6 +77,9 @@ def checkpoint_files(learned: bool, checkpoints: dict[str, str], robot: str) -> 
         robot: the task's robot (its self-collision classifier is shipped per robot).
         checkpoints: the explicit files (``world_model``, ``draft``, ``value``,
             ``self_collision``) given to ``make_controller``.
+        roles: option -> shipped roles of a controller that declares its own (registry
+            metadata ``checkpoint_roles``, e.g. a baseline's checkpoint); replaces
+            :data:`LEARNED_ROLES`.
 
     An explicit file stands for its option; otherwise every shipped file of the option's
     roles that is found (:func:`tactic.checkpoints.resolve_checkpoint`) is listed, so a
@@ -85,7 +90,7 @@ def checkpoint_files(learned: bool, checkpoints: dict[str, str], robot: str) -> 
     from tactic.planners.collision import checkpoint_role
 
     files: dict[str, Path] = {}
-    options = dict(LEARNED_ROLES) if learned else {}
+    options = dict(roles) if roles is not None else dict(LEARNED_ROLES) if learned else {}
     options["self_collision"] = (checkpoint_role(robot),)
     for option, roles in options.items():
         if checkpoints.get(option) is not None:

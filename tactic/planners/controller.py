@@ -529,5 +529,7 @@ _kin("tactic-k-noqp", "TACTIC-K with contact-aware shaping but without the safet
 _kin("tactic-k-nocasa", "TACTIC-K with the base STORM sampler (no shaping, no QP)",
      False, False)  # fmt: skip
 
-# the sanity baselines register themselves beside the planner variants
+# the baselines (sanity controllers, Diffusion Policy) register themselves beside the planner
+# variants
+import tactic.baselines.diffusion_policy.controller  # noqa: E402, F401
 import tactic.baselines.sanity  # noqa: E402, F401
