@@ -196,14 +196,16 @@ def test_controller_runs_closed_loop_in_the_maze(tmp_path):
     sample = ctrl.policy.sample
     ctrl.policy.sample = lambda *a, **k: calls.append(1) or sample(*a, **k)
     ctrl.reset()
+    env.set_seed(0)
     td = env.reset()
     out = env.rollout(9, policy=ctrl, auto_reset=False, tensordict=td)
     u = out.get(keys.ACTION)
     assert u.shape == (9, n) and torch.isfinite(u).all()
     assert (u.abs() <= env.robot.qd_max + 1e-6).all()
     assert len(calls) == 3  # a chunk every T_a = 4 steps: steps 0, 4, 8
-    # the same episode again after reset: the same commands
+    # the same seeded episode again after reset: the same commands
     ctrl.reset()
+    env.set_seed(0)
     again = env.rollout(9, policy=ctrl, auto_reset=False, tensordict=env.reset())
     torch.testing.assert_close(again.get(keys.ACTION), u)
     env.close()
