@@ -43,6 +43,7 @@ SHIPPED = {
     "self_collision_kinova3": "self_collision_kinova3.pt",
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
+    "diffusion_policy": "diffusion_policy_maze.ckpt",
 }
 
 
