@@ -3,6 +3,7 @@
     tactic collect --task maze --preset ci --out data/maze_ci
     tactic collect --task maze --preset small --workers 2 --out data/maze_small
     tactic collect --task maze --expert 125 --random 125 --preset paper --out data/maze
+    tactic collect --preset paper --backend ray --ray-address auto --out /shared/data/maze
 
 Presets (``--preset``): ``ci`` 2 + 2 short episodes at 32 x 32; ``small`` 20 + 20 episodes of
 up to 15 s at 64 x 64 (a CPU collects it well under an hour); ``paper`` 125 + 125 of up to
@@ -10,6 +11,10 @@ up to 15 s at 64 x 64 (a CPU collects it well under an hour); ``paper`` 125 + 12
 command and completed episodes are skipped (a crashed episode is redone); increasing the
 counts extends the dataset. Ctrl-C or SIGTERM stops the workers and keeps every finished
 episode (exit 130 / 143); rerun to resume. See :mod:`tactic.data.collect`.
+
+``--backend ray`` collects every episode as one Ray task (a local Ray instance, or a cluster
+with ``--ray-address``) and writes each here as it arrives; the dataset equals a local run's
+(see docs/scaling.md).
 
 The ``tactic-k`` expert driver drives with the TACTIC-K controller, which this command builds
 (:func:`build_controller`) and passes to the collection: ``tactic.data`` never imports the
@@ -38,6 +43,7 @@ def build_controller(name: str, env):
 def main(argv: list[str] | None = None) -> int:
     # the rendering backend must be chosen before mujoco is imported (workers inherit it)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from tactic.cli.options import add_backend_options, ray_config
     from tactic.data.drivers import DRIVERS
     from tactic.data.presets import PRESETS
 
@@ -53,7 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--expert", type=int, default=None, help="expert episodes (preset's if unset)")
     p.add_argument("--random", type=int, default=None, help="random-play episodes")
     p.add_argument("--out", required=True, help="dataset directory")
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default 1); with --backend ray: the tasks a local "
+                   "Ray instance runs at a time")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="base seed of all episodes")
     p.add_argument("--expert-driver", default=None, choices=experts,
                    help="expert: the planner's path tracked (track) or TACTIC-K")  # fmt: skip
@@ -62,7 +70,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--expert-seconds", type=float, default=None)
     p.add_argument("--random-seconds", type=float, default=None)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_options(p)
     args = p.parse_args(argv)
+    try:
+        ray = ray_config(args, workers_given=args.workers is not None)
+    except (ImportError, ValueError) as e:
+        p.error(str(e))
+    args.workers = args.workers or 1
 
     from tactic.data.collect import collect
     from tactic.data.presets import preset
@@ -92,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         report = collect(
             args.out, cfg, workers=args.workers, progress=not args.no_progress,
-            controller=controller,
+            controller=controller, ray=ray,
         )  # fmt: skip
     except DatasetError as e:
         log.error("%s", e)

@@ -15,8 +15,11 @@ checkpoint SHA-256s, tactic version and source hash): a rerun into the same ``--
 other settings is refused with what differs, or reruns those episodes with
 ``--overwrite-stale`` (which also reruns unreadable records). Every file is written
 atomically. ``--workers N`` runs episodes in N spawned processes (each with ``--threads``
-torch threads); results equal a serial run's. Ctrl-C (SIGINT) or SIGTERM cancels the queued
-episodes, stops the workers and writes the summary of the finished ones. Prints a markdown
+torch threads); results equal a serial run's. ``--backend ray`` runs every episode as one
+Ray task instead (a local Ray instance, or a cluster with ``--ray-address``; ``--ray-cpus`` /
+``--ray-gpus`` per episode) and writes the same files here as each finishes (see
+docs/scaling.md). Ctrl-C (SIGINT) or SIGTERM cancels the queued episodes, stops the workers
+(or cancels the Ray tasks) and writes the summary of the finished ones. Prints a markdown
 table.
 """
 
@@ -28,11 +31,13 @@ from pathlib import Path
 
 from tactic.cli.options import (
     VerbParser,
+    add_backend_options,
     add_checkpoint_options,
     checkpoint_dir,
     checkpoint_kwargs,
     nonnegative_int,
     positive_int,
+    ray_config,
 )
 
 log = logging.getLogger(__name__)
@@ -70,8 +75,9 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
     p.add_argument(
         "--workers",
         type=positive_int,
-        default=1,
-        help="episode worker processes (spawned; each with --threads torch threads, default 1)",
+        default=None,
+        help="episode worker processes (spawned; each with --threads torch threads, default "
+        "1); with --backend ray: the tasks a local Ray instance runs at a time",
     )
     p.add_argument(
         "--overwrite-stale",
@@ -80,6 +86,7 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
         "unreadable (default: refuse, saying what differs)",
     )
     add_checkpoint_options(p)
+    add_backend_options(p)
     return p
 
 
@@ -109,6 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as e:
         p.error(str(e))
     _check_used(p, ckpts, [r.controller for r in runs])
+    try:
+        args.ray = ray_config(args, workers_given=args.workers is not None)
+    except (ImportError, ValueError) as e:
+        p.error(str(e))
+    args.workers = args.workers or 1
+    if args.ray is not None:  # a Ray worker may run in another folder (or on another node)
+        ckpts = {k: str(Path(v).resolve()) for k, v in ckpts.items()}
     with checkpoint_dir(args.checkpoints):
         return _run(p, args, argv, runs, ckpts)
 
@@ -162,10 +176,10 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
             return e.exit_code
         out.mkdir(parents=True, exist_ok=True)
         log.info(
-            "%d episodes, %d already done, %d workers",
+            "%d episodes, %d already done, %s",
             len(jobs),
             len(jobs) - len(todo),
-            args.workers,
+            f"{args.workers} workers" if args.ray is None else "one Ray task each",
         )
         try:
             with Progress() as progress:
@@ -182,6 +196,7 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
                     workers=args.workers,
                     threads=args.threads or 1,
                     on_done=lambda job, row: progress.advance(bars[job.label]),
+                    ray=args.ray,
                 )
         except Interrupted as e:
             interrupted = e

@@ -10,6 +10,12 @@ controller (``tactic eval``, ``tactic demo``, ``tactic bench controller``):
     --checkpoints DIR    where the shipped-name checkpoints are looked up first
                          (as $TACTIC_CHECKPOINTS; see tactic.checkpoints)
 
+and the backend options of the verbs that run episodes (``tactic eval``, ``tactic collect``):
+
+    --backend {local,ray}   worker processes on this machine (default) or Ray tasks
+    --ray-address ADDR      None: a local Ray instance; auto / ray://host:10001: a cluster
+    --ray-cpus N, --ray-gpus N   resources of each episode's task
+
 Examples:
     >>> p = VerbParser(prog="tactic x")
     >>> add_checkpoint_options(p)
@@ -130,3 +136,59 @@ def checkpoint_dir(path: str | Path | None) -> Iterator[None]:
             os.environ.pop(ENV_VAR, None)
         else:
             os.environ[ENV_VAR] = old
+
+
+BACKENDS = ("local", "ray")
+
+
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--backend``, ``--ray-address``, ``--ray-cpus`` and ``--ray-gpus`` (one group)."""
+    g = parser.add_argument_group(
+        "backend",
+        "where episodes run: worker processes on this machine (--workers), or one Ray task "
+        "per episode on a local Ray instance or a cluster (pip install 'tactic[ray]')",
+    )
+    g.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local: --workers processes here (default); ray: one Ray task per "
+                   "episode, results written here as they finish")  # fmt: skip
+    g.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="Ray cluster: auto (started with `ray start --head` on this machine) "
+                   "or ray://HOST:10001; default: start a local instance (capped at --workers "
+                   "tasks at a time when --workers is given)")  # fmt: skip
+    g.add_argument("--ray-cpus", type=float, default=1.0, metavar="N",
+                   help="CPUs per episode task (also its torch threads; default 1)")  # fmt: skip
+    g.add_argument("--ray-gpus", type=float, default=0.0, metavar="N",
+                   help="GPUs per episode task (fractions share a GPU; default 0)")  # fmt: skip
+
+
+def ray_config(ns: argparse.Namespace, workers_given: bool):
+    """The :class:`~tactic.ray_pool.RayConfig` of ``ns`` (None with ``--backend local``).
+
+    With a local instance, ``--workers N`` (when given, ``workers_given``) caps it at N tasks
+    at a time (N x ``--ray-cpus`` CPUs); with ``--ray-address`` the cluster decides.
+
+    Raises:
+        ValueError: the Ray options without ``--backend ray``, ``--workers`` with
+            ``--ray-address``, or resources out of range.
+        ImportError: Ray is not installed (saying what to install).
+    """
+    import math
+
+    ray_set = [o for o, v, d in (("--ray-address", ns.ray_address, None),
+                                 ("--ray-cpus", ns.ray_cpus, 1.0),
+                                 ("--ray-gpus", ns.ray_gpus, 0.0)) if v != d]  # fmt: skip
+    if ns.backend != "ray":
+        if ray_set:
+            raise ValueError(f"{', '.join(ray_set)} given without --backend ray")
+        return None
+    if ns.ray_address is not None and workers_given:
+        raise ValueError("--workers sets the processes of the local backend or of a local Ray "
+                         "instance; with --ray-address the cluster's resources decide")  # fmt: skip
+    from tactic.ray_pool import RayConfig, import_ray
+
+    import_ray()  # fail now, before any episode, with what to install
+    local = None
+    if ns.ray_address is None and workers_given:
+        local = max(1, math.ceil(ns.workers * ns.ray_cpus))
+    return RayConfig(address=ns.ray_address, cpus=ns.ray_cpus, gpus=ns.ray_gpus,
+                     local_cpus=local)  # fmt: skip

@@ -42,6 +42,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -66,6 +67,11 @@ from tactic.data.storage import (
     write_json_atomic,
 )
 from tactic.data.workers import Interrupted, run_pool, stop_on_signals
+
+if TYPE_CHECKING:
+    from tensordict import TensorDict
+
+    from tactic.ray_pool import RayConfig
 
 # re-exported: callers of the collection find its configuration here too
 __all__ = [
@@ -225,6 +231,17 @@ class Collector:
 
     def run(self, root: Path, kind: str, index: int) -> dict:
         """Collect and store episode slot ``(kind, index)``; returns its info (or a failure)."""
+        return store_episode(root, *self.episode(kind, index))
+
+    def episode(self, kind: str, index: int) -> tuple[dict, TensorDict | None, dict]:
+        """Collect episode slot ``(kind, index)`` without writing it.
+
+        Returns:
+            ``(info, td, timing)``: the ``episode.json`` fields, the (rows,) episode and the
+            seconds spent planning / simulating / recording; for a slot without an accepted
+            attempt ``({"name", "kind", "index", "failed": True, "attempts"}, None, {})``.
+            :func:`store_episode` writes it.
+        """
         import torch
 
         from tactic import keys
@@ -266,7 +283,7 @@ class Collector:
                 "index": index,
                 "failed": True,
                 "attempts": attempts,
-            }
+            }, None, {}
         t0 = time.perf_counter()
         if self.rec is not None:
             rows = self._replay(seed, actions, steps)
@@ -309,17 +326,19 @@ class Collector:
             "layout": {k: v for k, v in env.layout.items()},
             "driver_params": driver_params(driver),
         }
-        t0 = time.perf_counter()
-        write_episode(root, name, td, info)
-        info["timing"] = {
-            "plan_s": t_plan,
-            "sim_s": t_sim,
-            "record_s": t_rec,
-            "write_s": time.perf_counter() - t0,
-        }
-        info["rows"] = int(td.batch_size[0])
-        info["name"] = name
+        return info, td, {"plan_s": t_plan, "sim_s": t_sim, "record_s": t_rec}
+
+
+def store_episode(root: Path, info: dict, td: TensorDict | None, timing: dict) -> dict:
+    """Write an episode of :meth:`Collector.episode` under ``root``; returns its info with
+    ``name``, ``rows`` and ``timing`` (a failed slot's info is returned as it is)."""
+    if td is None:
         return info
+    name = episode_name(info["kind"], info["index"])
+    t0 = time.perf_counter()
+    write_episode(root, name, td, info)
+    return {**info, "timing": {**timing, "write_s": time.perf_counter() - t0},
+            "rows": int(td.batch_size[0]), "name": name}  # fmt: skip
 
 
 def driver_params(driver) -> dict:
@@ -372,6 +391,7 @@ def collect(
     progress: bool = True,
     kinds: tuple[str, ...] = KINDS,
     controller: Callable | None = None,
+    ray: RayConfig | None = None,
 ) -> dict:
     """Collect (or resume) a dataset into ``out``; returns a report.
 
@@ -383,8 +403,10 @@ def collect(
         progress: show a progress bar.
         kinds: the kinds to collect now (both by default).
         controller: factory ``controller(env) -> Controller`` for an expert driver that
-            drives with a controller (``tactic-k``); picklable when ``workers > 1`` (e.g. a
-            ``functools.partial`` of a module-level function).
+            drives with a controller (``tactic-k``); picklable when ``workers > 1`` or with
+            ``ray`` (e.g. a ``functools.partial`` of a module-level function).
+        ray: run every episode as one Ray task (:mod:`tactic.ray_pool`) instead of
+            ``workers`` processes; this process writes each episode as it arrives.
 
     Returns:
         ``collected`` (new episodes), ``skipped`` (already on disk), ``failed`` (slots without
@@ -446,7 +468,14 @@ def collect(
             bar.set_postfix(frames=frames, failed=len(failed))
 
         try:
-            if workers <= 1 and jobs:
+            if ray is not None and jobs:
+                from tactic.data.workers import ray_episode
+                from tactic.ray_pool import run_ray
+
+                items = [(cfg, controller, kind, i) for _, kind, i in jobs]
+                run_ray(ray_episode, items, lambda _, res: handle(store_episode(root, *res)),
+                        ray)  # fmt: skip
+            elif workers <= 1 and jobs:
                 import torch
 
                 threads = torch.get_num_threads()

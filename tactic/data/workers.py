@@ -11,6 +11,10 @@ Workers never outlive the collection that started them:
   collection waits for live orphans instead of racing them for the same episode.
 
 An interrupted episode leaves only a temporary directory, which the next run removes.
+
+``tactic collect --backend ray`` runs :func:`ray_episode` as one Ray task per episode
+(:mod:`tactic.ray_pool`) instead: those tasks only collect, and the collecting process
+writes each episode, under its own lock.
 """
 
 from __future__ import annotations
@@ -24,8 +28,8 @@ from pathlib import Path
 from tactic.data.storage import hold_writer_lock
 from tactic.signals import Interrupted, die_with_parent, stop_on_signals
 
-__all__ = ["Interrupted", "die_with_parent", "init_worker", "run_job", "run_pool",
-           "stop_on_signals"]  # fmt: skip
+__all__ = ["Interrupted", "die_with_parent", "init_worker", "ray_episode", "run_job",
+           "run_pool", "stop_on_signals"]  # fmt: skip
 
 
 _WORKER = None  # the Collector of this worker process
@@ -58,6 +62,35 @@ def run_job(job: tuple[str, str, int]) -> dict:
     """Collect one episode slot ``(root, kind, index)`` in this worker."""
     root, kind, index = job
     return _WORKER.run(Path(root), kind, index)
+
+
+# per Ray worker process: the Collector of the last (configuration, controller) it served
+_RAY_WORKER: tuple[bytes, object] | None = None
+
+
+def ray_episode(item: tuple) -> tuple[dict, object, dict]:
+    """The Ray task of one episode slot ``(cfg, controller, kind, index)``: collect it
+    without writing (:meth:`~tactic.data.collect.Collector.episode`); the driver stores it.
+
+    The worker's Collector is built on its first task and reused while the configuration
+    and the controller factory stay the same (Ray reuses worker processes).
+    """
+    global _RAY_WORKER
+    import pickle
+
+    cfg, controller, kind, index = item
+    key = pickle.dumps((cfg, controller))
+    if _RAY_WORKER is None or _RAY_WORKER[0] != key:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported here
+        import torch
+
+        from tactic.data.collect import Collector
+
+        if _RAY_WORKER is not None:
+            _RAY_WORKER[1].close()
+        torch.set_num_threads(1)
+        _RAY_WORKER = (key, Collector(cfg, controller=controller))
+    return _RAY_WORKER[1].episode(kind, index)
 
 
 def run_pool(

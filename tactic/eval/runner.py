@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -24,6 +26,9 @@ from tactic.eval.metrics import (
     mean_action_magnitude,
     mean_jerk,
 )
+
+if TYPE_CHECKING:
+    from tactic.ray_pool import RayConfig
 
 log = logging.getLogger(__name__)
 
@@ -237,14 +242,22 @@ def _loaded(job: EpisodeJob):
     return _LOADED[key]
 
 
-def run_job(job: EpisodeJob) -> dict:
-    """Run one episode job, write its JSON / trace (and plot / video), return its row."""
-    from tactic.eval.files import write_json_atomic
-    from tactic.eval.report import plot_episode, write_video
+@dataclass
+class JobResult:
+    """What a finished episode job hands back before anything is written: its row of
+    ``episodes.csv``, its trace, and the task's control period (s) and F_safe (N)."""
 
+    row: dict
+    trace: EpisodeTrace
+    control_dt: float
+    f_safe: float
+
+
+def execute_job(job: EpisodeJob) -> JobResult:
+    """Run one episode job; writes nothing (a Ray task runs this, the driver writes the
+    files with :func:`write_job`)."""
     ctrl, env = _loaded(job)
     task = env.task
-    job.path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tr = run_episode(env, ctrl, job.seed, record_frames=job.video)
     wall = time.perf_counter() - t0
@@ -254,19 +267,41 @@ def run_job(job: EpisodeJob) -> dict:
         **episode_record(tr, task.control_dt, task.f_safe),
         "wall_s": wall,
     }
+    return JobResult(row, tr, task.control_dt, task.f_safe)
+
+
+def write_job(job: EpisodeJob, res: JobResult) -> dict:
+    """Write a finished job's trace (and plot / video) and, last, its JSON; returns the row."""
+    from tactic.eval.files import write_json_atomic
+    from tactic.eval.report import plot_episode, write_video
+
+    tr = res.trace
+    job.path.parent.mkdir(parents=True, exist_ok=True)
     out = Path(job.out)
     stem = f"{job.label}_seed{job.seed}"
     if job.video and tr.frames:
-        write_video(tr.frames, tr.arrays()["forces"], task.f_safe, out / f"{stem}.mp4")
+        write_video(tr.frames, tr.arrays()["forces"], res.f_safe, out / f"{stem}.mp4")
     if job.plot:
         title = f"{job.label}, {job.task} seed {job.seed}"
-        plot_episode(
-            tr.arrays(), task.control_dt, task.f_safe, out / f"{stem}_forces.png", title=title
-        )
+        plot_episode(tr.arrays(), res.control_dt, res.f_safe, out / f"{stem}_forces.png",
+                     title=title)  # fmt: skip
     save_trace(tr, job.path.with_suffix(".npz"))
     # last: its existence marks the job finished
-    write_json_atomic(job.path, {**row, "provenance": job.provenance})
-    return row
+    write_json_atomic(job.path, {**res.row, "provenance": job.provenance})
+    return res.row
+
+
+def run_job(job: EpisodeJob) -> dict:
+    """Run one episode job, write its JSON / trace (and plot / video), return its row."""
+    return write_job(job, execute_job(job))
+
+
+def ray_job(item: tuple[EpisodeJob, int]) -> JobResult:
+    """The Ray task of one episode: ``(job, torch threads)`` -> its result (unwritten)."""
+    job, threads = item
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported in this worker
+    torch.set_num_threads(threads)
+    return execute_job(job)
 
 
 def _init_worker(threads: int) -> None:
@@ -279,21 +314,35 @@ def run_jobs(
     workers: int = 1,
     threads: int = 1,
     on_done: Callable[[EpisodeJob, dict], None] | None = None,
+    ray: RayConfig | None = None,
 ) -> list[dict]:
-    """Run episode jobs in this process (``workers <= 1``) or in worker processes.
+    """Run episode jobs in this process (``workers <= 1``), in worker processes, or as Ray
+    tasks (``ray`` given).
 
     Workers are ``spawn``ed (:func:`tactic.eval.pool.run_pool`), each with ``threads`` torch
-    threads; results are identical to a serial run because every episode resets the
-    controller and seeds the env. ``on_done(job, row)`` is called in this process as each
-    job finishes (progress bars). Returns the rows in job order.
+    threads; with ``ray`` every job is one Ray task (:func:`tactic.ray_pool.run_ray`) with
+    ``ray.cpus`` threads, and this process writes its files (:func:`write_job`). Results are
+    identical to a serial run because every episode resets the controller and seeds the
+    env. ``on_done(job, row)`` is called in this process as each job finishes (progress
+    bars). Returns the rows in job order.
 
     Raises:
         tactic.eval.pool.Interrupted: SIGINT / SIGTERM inside
             :func:`tactic.eval.pool.stop_on_signals`; the finished jobs' files are complete,
-            queued jobs did not start and the workers are stopped.
+            queued jobs did not start and the workers (or Ray tasks) are stopped.
     """
     jobs = list(jobs)
     rows: dict[int, dict] = {}
+    if ray is not None:
+        from tactic.ray_pool import run_ray
+
+        def written(i: int, res: JobResult) -> None:
+            rows[i] = write_job(jobs[i], res)
+            if on_done:
+                on_done(jobs[i], rows[i])
+
+        run_ray(ray_job, [(j, ray.threads) for j in jobs], written, ray)
+        return [rows[i] for i in range(len(jobs))]
     if workers <= 1:
         for i, job in enumerate(jobs):
             rows[i] = run_job(job)
