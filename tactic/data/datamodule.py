@@ -1,4 +1,8 @@
-"""Windows of stored episodes for offline training: a Dataset, a sampler, a DataModule.
+"""Windows of stored episodes for offline training: a Dataset, samplers, a DataModule.
+
+Under DDP (``tactic fit --trainer.strategy=ddp --trainer.devices=N``) every rank draws a
+disjoint shard of the one epoch order that ``(seed, epoch)`` determines, all shards of one
+length (:func:`shard`); the samplers do this themselves, so Lightning keeps them.
 
 A *window* is ``T = L + H`` consecutive rows of one episode (paper: L = 3 context steps,
 H = 8 prediction steps), starting anywhere from row 0 to row ``rows - T``: windows never
@@ -46,7 +50,7 @@ import lightning.pytorch as pl
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from tactic import keys
 from tactic.data.schema import EPISODE, IMAGE_KEYS, KINDS, PROGRESS_DIM, STEP
@@ -173,16 +177,51 @@ class WindowDataset(Dataset):
         return self._finish(batch, ep.tolist(), st.tolist())
 
 
-class WindowSampler(Sampler[int]):
+def shard(indices: np.ndarray, num_replicas: int, rank: int) -> np.ndarray:
+    """Rank ``rank``'s share of ``indices`` among ``num_replicas`` processes: every
+    ``num_replicas``-th entry from ``rank`` on, after dropping the last ``len % num_replicas``
+    entries, so the shares are disjoint and of one length (DDP ranks must run the same
+    number of steps).
+
+    Examples:
+        >>> shard(np.arange(7), 2, 0).tolist(), shard(np.arange(7), 2, 1).tolist()
+        ([0, 2, 4], [1, 3, 5])
+    """
+    if not 0 <= rank < num_replicas:
+        raise ValueError(f"rank {rank} is not in [0, {num_replicas})")
+    n = len(indices) - len(indices) % num_replicas
+    return indices[:n][rank::num_replicas]
+
+
+# Both samplers are DistributedSamplers to Lightning: they shard by rank themselves and take
+# set_epoch, so a distributed Trainer keeps them instead of wrapping them in another sampler
+# (which would pad the epoch with repeated windows). DistributedSampler.__init__ is not
+# called: it sizes a fixed dataset, and a strided epoch's size depends on its random phases.
+class WindowSampler(DistributedSampler):
     """Training order: windows at ``stride`` with a fresh random phase per episode and epoch.
 
     With ``stride=1`` every window is used once per epoch, in a random order. The order of
-    epoch ``k`` depends only on ``(seed, k)``: training is reproducible.
+    epoch ``k`` depends only on ``(seed, k)``: training is reproducible. Under DDP each of
+    ``num_replicas`` ranks takes its disjoint :func:`shard` of that one order (the tail of
+    fewer than ``num_replicas`` windows is left out of that epoch); ``set_epoch`` (called by
+    Lightning before every epoch) selects the epoch, and iterating moves to the next one.
     """
 
-    def __init__(self, rows: Sequence[int], window: int, stride: int = 1, seed: int = 0) -> None:
+    def __init__(
+        self,
+        rows: Sequence[int],
+        window: int,
+        stride: int = 1,
+        seed: int = 0,
+        num_replicas: int = 1,
+        rank: int = 0,
+    ) -> None:
+        if not 0 <= rank < num_replicas:
+            raise ValueError(f"rank {rank} is not in [0, {num_replicas})")
         self.rows = np.asarray(rows, dtype=np.int64)
         self.window, self.stride, self.seed = window, stride, seed
+        self.num_replicas, self.rank = num_replicas, rank
+        self.shuffle, self.drop_last = True, True
         self.epoch = 0
         # flat index of (episode, start) in the stride-1 enumeration of WindowDataset
         counts = np.maximum(self.rows - window + 1, 0)
@@ -196,15 +235,30 @@ class WindowSampler(Sampler[int]):
         phase = rng.integers(0, self.stride, len(self.rows))
         w = window_starts(self.rows, self.window, self.stride, phase)
         flat = self._offset[w[:, 0]] + w[:, 1]
-        return flat[rng.permutation(len(flat))]
+        return shard(flat[rng.permutation(len(flat))], self.num_replicas, self.rank)
 
     def __len__(self) -> int:
-        return len(self._indices(0))
+        return len(self._indices(self.epoch))
 
     def __iter__(self) -> Iterator[int]:
         idx = self._indices(self.epoch)
         self.epoch += 1
         return iter(idx.tolist())
+
+
+class ShardSampler(DistributedSampler):
+    """A fixed order of indices (validation), or this rank's :func:`shard` of it under DDP."""
+
+    def __init__(self, indices: Sequence[int], num_replicas: int = 1, rank: int = 0) -> None:
+        self.indices = shard(np.asarray(indices, dtype=np.int64), num_replicas, rank).tolist()
+        self.num_replicas, self.rank = num_replicas, rank
+        self.shuffle, self.drop_last, self.epoch = False, True, 0
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices)
 
 
 def _identity(x):
@@ -420,10 +474,21 @@ class EpisodeDataModule(pl.LightningDataModule):
             multiprocessing_context=ctx,
         )
 
+    def replicas(self) -> tuple[int, int]:
+        """``(num_replicas, rank)`` of the attached Trainer's processes; ``(1, 0)`` without a
+        distributed Trainer (DDP: world size and global rank)."""
+        trainer = getattr(self, "trainer", None)
+        kw = trainer.distributed_sampler_kwargs if trainer is not None else None
+        if not kw:
+            return 1, 0
+        return int(kw["num_replicas"]), int(kw["rank"])
+
     def train_dataloader(self) -> DataLoader:
         if not hasattr(self, "train_set"):
             self.setup("fit")
-        sampler = WindowSampler(self.train_set.rows, self.window, self.stride, self.seed)
+        n, rank = self.replicas()
+        sampler = WindowSampler(self.train_set.rows, self.window, self.stride, self.seed,
+                                num_replicas=n, rank=rank)  # fmt: skip
         return self._loader(self.train_set, sampler)
 
     def val_dataloader(self) -> DataLoader:
@@ -434,7 +499,8 @@ class EpisodeDataModule(pl.LightningDataModule):
         counts = np.maximum(ds.rows - self.window + 1, 0)
         offset = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(counts) else counts
         flat = (offset[w[:, 0]] + w[:, 1]).tolist() if len(w) else []
-        return self._loader(ds, flat)
+        n, rank = self.replicas()
+        return self._loader(ds, ShardSampler(flat, n, rank))
 
 
 def _index(root: Path) -> list[dict]:
