@@ -9,9 +9,11 @@ Three parts:
    problem with the same cost (end-effector pose + action terms of Appendix E, evaluated by
    our tensorised FK for everyone): torchrl's ``MPPIPlanner`` over a ``ModelBasedEnvBase``
    wrapping the same kinematic model, and ``pytorch_mppi`` (optional: ``pip install
-   pytorch_mppi``). Reported: latency per planning step, and the task cost each reaches in
-   closed loop when every control step gets the same wall-clock budget (each planner
-   iterates as often as the budget allows, at least once).
+   pytorch_mppi``), and ours again drawing fresh noise every step (``tactic_fresh_noise``)
+   as the peers do, since by default ours reuses one precomputed batch (STORM): that row is
+   the equal-work comparison. Reported: latency per planning step, and the task cost each
+   reaches in closed loop when every control step gets the same wall-clock budget (each
+   planner iterates as often as the budget allows, at least once).
 3. **Full control steps** of a named controller in a real episode (:func:`bench_controller`).
 
 Times are taken by :func:`tactic.bench.timing.median_ms` (and :func:`~tactic.bench.timing.timed`
@@ -143,8 +145,8 @@ class _Reach:
         return c.w_lim * lim + c.w_ee_pos * c_pos + c.w_ee_rot * c_rot + c.w_u * action_cost(u)
 
 
-def _ours(robot, state, n, h):
-    cfg = MPPIConfig(n_particles=n, horizon=h)
+def _ours(robot, state, n, h, fixed_samples: bool = True):
+    cfg = MPPIConfig(n_particles=n, horizon=h, fixed_samples=fixed_samples)
     cfg.shaping.use_shaping = cfg.shaping.use_qp = False  # plain reaching: no contacts
     mppi = MPPI(
         robot,
@@ -241,7 +243,18 @@ def _torchrl_mppi(robot, state, n, h):
     return plan, (lambda a: a), False
 
 
-PEERS = {"tactic": _ours, "pytorch_mppi": _pytorch_mppi, "torchrl_mppi": _torchrl_mppi}
+def _ours_fresh(robot, state, n, h):
+    """Ours drawing a new Halton batch every step, as the peers draw new Gaussian noise: the
+    row that compares equal work (the default reuses one precomputed batch, STORM-style)."""
+    return _ours(robot, state, n, h, fixed_samples=False)
+
+
+PEERS = {
+    "tactic": _ours,
+    "tactic_fresh_noise": _ours_fresh,
+    "pytorch_mppi": _pytorch_mppi,
+    "torchrl_mppi": _torchrl_mppi,
+}
 
 
 def bench_peers(
