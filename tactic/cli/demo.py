@@ -11,7 +11,10 @@ trained on its data (``tactic collect``, ``tactic fit``).
 
 Loads the shipped checkpoints (world model, draft model, IQL value, self-collision
 classifier) unless told otherwise, prints the SR / TTC / FV table, and writes the force and
-goal-distance plot and a short video of the first episode (with the taxel-force overlay).
+goal-distance plot and a video of the first episode: the scene from outside with the pads
+coloured by force, beside the controller's camera and proximity mask, over a force /
+goal-distance strip (``--video-size W H`` sets the outside view, default 854 x 480), and a
+png still of its strongest contact.
 It is ``tactic eval`` with the demo's defaults.
 """
 
@@ -38,6 +41,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--out", default="demo")
     p.add_argument("--no-video", action="store_true")
+    p.add_argument(
+        "--video-size",
+        type=positive_int,
+        nargs=2,
+        default=[854, 480],
+        metavar=("W", "H"),
+        help="third-person view of the video, px (default 854 480)",
+    )
     add_checkpoint_options(p)
     args = p.parse_args(argv)
     from tactic.cli import eval as eval_cli
@@ -58,10 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         *checkpoint_argv(args),
     ]
     if not args.no_video:
-        eval_args.append("--video")
+        eval_args += ["--video", "--video-size", *map(str, args.video_size)]
     rc = eval_cli.main(eval_args)
     print(
         f"\noutputs in {args.out}/: results.json, episodes.csv, *_forces.png"
-        + ("" if args.no_video else ", *.mp4")
+        + ("" if args.no_video else ", *.mp4 and its still *.png")
     )
     return rc

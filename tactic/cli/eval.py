@@ -7,8 +7,10 @@
 Writes to ``--out``: ``results.json`` (summary per controller, with steps/s), ``episodes.csv``
 (one row per episode), ``episodes/<controller>/<seed>.json`` (resumable: finished episodes
 are not rerun, so a stopped run continues where it was), a force / goal-distance plot of the
-first episode per controller and, with ``--video``, an mp4 of it with the taxel-force
-overlay; suites also write ``report.md`` (a table per paper table and the cost of the run).
+first episode per controller and, with ``--video``, an mp4 of it (third-person view with
+the pads coloured by force, the controller's camera and proximity mask, a force /
+goal-distance strip; :mod:`tactic.eval.video`) with a png of its strongest contact; suites
+also write ``report.md`` (a table per paper table and the cost of the run).
 
 Each episode record carries what produced it (task, controller, seed, episode cap,
 checkpoint SHA-256s, tactic version and source hash): a rerun into the same ``--out`` with
@@ -65,7 +67,21 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
         help="skin layout of the task's robot (e.g. kinova-22 for the hardware layout; "
         "default: the task's)",
     )
-    p.add_argument("--video", action="store_true", help="record the first episode as mp4")
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="record the first episode of each controller as mp4 (third-person view with the "
+        "pads coloured by force, the controller's camera and mask, a force / goal-distance "
+        "strip) and its strongest-contact frame as png",
+    )
+    p.add_argument(
+        "--video-size",
+        type=positive_int,
+        nargs=2,
+        default=[854, 480],
+        metavar=("W", "H"),
+        help="third-person view of the video, px (default 854 480)",
+    )
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (per worker)")
     p.add_argument(
         "--workers",
@@ -149,8 +165,8 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
         try:
             env_options = {"skin_layout": args.skin} if args.skin else {}
             prepared = prepare_jobs(runs, out, seeds, args.max_steps, ckpts, args.video,
-                                    skip_missing=bool(args.suite),
-                                    env_options=env_options)  # fmt: skip
+                                    skip_missing=bool(args.suite), env_options=env_options,
+                                    video_size=tuple(args.video_size))  # fmt: skip
             jobs, missing = prepared.jobs, prepared.missing
             todo = pending_jobs(jobs, args.overwrite_stale)
         except (FileNotFoundError, StaleResults, ValueError) as e:  # ValueError: a model
@@ -189,8 +205,6 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     rows = finished_rows(runs, jobs, missing)
     name = None if interrupted is None else signal.Signals(interrupted.signum).name
     summary = write_summary(out, rows, args.task, seeds, command, interrupted=name)
-    if interrupted is None and args.video:
-        _blind_videos(runs, missing, seeds, out, args.max_steps, ckpts)
     print(markdown_table(summary))
     if args.suite:
         from tactic.eval.files import write_text_atomic
@@ -200,27 +214,3 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
         write_text_atomic(out / "report.md", report)
         print(f"\nsuite report: {out / 'report.md'}")
     return 0 if interrupted is None else interrupted.exit_code
-
-
-def _blind_videos(runs, missing, seeds, out: Path, max_steps, ckpts) -> None:
-    """Controllers without images run blind; their video is one extra rendered episode."""
-    from tactic.envs import make
-    from tactic.eval.experiment import controller_checkpoints
-    from tactic.eval.report import write_video
-    from tactic.eval.runner import run_episode
-    from tactic.planners.controller import CONTROLLERS, make_controller
-
-    env_kwargs = {"max_steps": max_steps} if max_steps else {}
-    for r in runs:
-        if r.label in missing or CONTROLLERS[r.controller].uses_images:
-            continue
-        venv = make(r.task, seed=seeds[0], images=True, image_size=128, **env_kwargs)
-        task = venv.task
-        ctrl = make_controller(
-            r.controller, task=task, **controller_checkpoints(r.controller, ckpts)
-        )
-        tr = run_episode(venv, ctrl, seeds[0], record_frames=True)
-        write_video(
-            tr.frames, tr.arrays()["forces"], task.f_safe, out / f"{r.label}_seed{seeds[0]}.mp4"
-        )
-        venv.close()

@@ -367,32 +367,51 @@ class ArmEnv(EnvBase):
 
     def _observe_images(self, forces: np.ndarray, t) -> dict[str, torch.Tensor]:
         """RGB, depth, segmentation and the proximity mask M_t of the current state."""
-        d = self.data
-        t0 = time.perf_counter()
-        img = self.camera.render(d)
-        t1 = time.perf_counter()
-        T = self.camera.extrinsic(d)
-        taxels_cam = (d.site_xpos[self.ix.taxel_sites] - T[:3, 3]) @ T[:3, :3]
-        prox = proximity_mask(
-            img["depth"],
-            img["segmentation"],
-            self.camera.K,
-            taxels_cam,
-            forces,
-            d_max=self.cfg.proximity.d_max,
-            f_min=self.cfg.f_min,
-            radius_px=self._radius,
-        )
-        self.timings = {
-            "render_ms": (t1 - t0) * 1e3,
-            "mask_ms": (time.perf_counter() - t1) * 1e3,
-        }
+        img = self.render_images(forces)
         return {
             keys.RGB[1]: t(img["rgb"], torch.uint8),
             keys.DEPTH[1]: t(img["depth"]),
             keys.SEGMENTATION[1]: t(img["segmentation"], torch.int64),
-            keys.PROXIMITY[1]: t(prox),
+            keys.PROXIMITY[1]: t(img["proximity"]),
         }
+
+    def render_images(self, forces: np.ndarray, camera: Camera | None = None) -> dict:
+        """The observation images of the current state as NumPy arrays: ``rgb`` (h, w, 3)
+        uint8, ``depth`` (h, w) m, ``segmentation`` (h, w) and ``proximity`` (h, w) in [0, 1],
+        the mask M_t of the pad ``forces`` (n_taxels,) N.
+
+        ``camera`` defaults to the environment's; a blind environment (``images=False``) can
+        still draw its observation pictures through a :class:`~tactic.envs.camera.Camera` of
+        its overhead camera (videos of controllers that plan without images).
+        """
+        cam = camera or self.camera
+        if cam is None:
+            raise ValueError("this environment renders no images; pass a camera")
+        d = self.data
+        t0 = time.perf_counter()
+        img = cam.render(d)
+        t1 = time.perf_counter()
+        T = cam.extrinsic(d)
+        taxels_cam = (d.site_xpos[self.ix.taxel_sites] - T[:3, 3]) @ T[:3, :3]
+        radius = self._radius
+        if camera is not None:
+            radius = self.cfg.proximity.radius_px or radius_for_resolution(cam.height)
+        img["proximity"] = proximity_mask(
+            img["depth"],
+            img["segmentation"],
+            cam.K,
+            taxels_cam,
+            forces,
+            d_max=self.cfg.proximity.d_max,
+            f_min=self.cfg.f_min,
+            radius_px=radius,
+        )
+        if camera is None:
+            self.timings = {
+                "render_ms": (t1 - t0) * 1e3,
+                "mask_ms": (time.perf_counter() - t1) * 1e3,
+            }
+        return img
 
     def goal_observation(self) -> TensorDictBase:
         """The observation the robot would have at the goal (for the latent goal cost).

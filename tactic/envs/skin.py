@@ -150,6 +150,30 @@ class Skin:
             self.body_force[body, int(k < 0)] += fn
         return forces
 
+    def contacts(
+        self, model: mujoco.MjModel, data: mujoco.MjData
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every arm-vs-world contact: position (K, 3) m, normal force (K,) N and the pad it
+        is attributed to (K,), -1 for a contact on a link no pad covers (for pictures)."""
+        pos, force, pad = [], [], []
+        for i in range(data.ncon):
+            con = data.contact[i]
+            if con.exclude != 0 or con.efc_address < 0:
+                continue
+            b1, b2 = model.geom_bodyid[con.geom1], model.geom_bodyid[con.geom2]
+            r1, r2 = self.is_robot[b1], self.is_robot[b2]
+            if r1 == r2:
+                continue
+            mujoco.mj_contactForce(model, data, i, self._force6)
+            pos.append(con.pos.copy())
+            force.append(abs(self._force6[0]))
+            pad.append(self.attribute(b1 if r1 else b2, con.pos, data))
+        return (
+            np.reshape(np.asarray(pos, dtype=np.float64), (-1, 3)),
+            np.asarray(force, dtype=np.float64),
+            np.asarray(pad, dtype=np.int64),
+        )
+
     def read(
         self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator | None = None
     ) -> np.ndarray:

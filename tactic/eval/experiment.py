@@ -66,6 +66,7 @@ def prepare_jobs(
     video: bool = False,
     skip_missing: bool = False,
     env_options: dict | None = None,
+    video_size: tuple[int, int] = (854, 480),
 ) -> PreparedRun:
     """Episode jobs for every run and seed, with their provenance.
 
@@ -76,7 +77,8 @@ def prepare_jobs(
         max_steps: episode cap (None: the task's).
         checkpoints: ``make_controller`` checkpoint keywords (``world_model``, ``draft``,
             ``value``, ``self_collision``); each controller gets those it uses.
-        video: record the first episode of image-based controllers as mp4.
+        video: record the first episode of every controller as mp4
+            (:mod:`tactic.eval.video`); ``video_size``: its third-person view, (W, H) px.
         env_options: other keywords of the task's constructor (e.g. ``skin_layout``).
         skip_missing: a controller whose checkpoint is not found, or does not fit the task
             (e.g. a world model trained on another skin), is left out (recorded in
@@ -112,7 +114,6 @@ def prepare_jobs(
                 continue
             files = checkpoint_files(CONTROLLERS[run.controller].uses_images, ckpts, spec.robot)
             built[run.controller] = {role: sha256_file(p) for role, p in files.items()}
-        images = CONTROLLERS[run.controller].uses_images
         env_options = {k: v for k, v in env_kwargs if k != "max_steps"}
         for i, seed in enumerate(seeds):
             prov = episode_provenance(run.task, run.controller, seed, spec.max_steps,
@@ -127,7 +128,8 @@ def prepare_jobs(
                     env_kwargs,
                     tuple(sorted(ckpts.items())),
                     plot=i == 0,
-                    video=video and i == 0 and images,
+                    video=video and i == 0,
+                    video_size=tuple(video_size),
                     provenance=prov,
                 )
             )

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 
 from tactic import keys
 from tactic.eval.metrics import (
@@ -66,8 +67,19 @@ class EpisodeTrace:
         }
 
 
-def run_episode(env, controller, seed: int, record_frames: bool = False) -> EpisodeTrace:
-    """Run one seeded episode to success or timeout."""
+def run_episode(
+    env,
+    controller,
+    seed: int,
+    record_frames: bool = False,
+    on_step: Callable[[TensorDictBase], object] | None = None,
+) -> EpisodeTrace:
+    """Run one seeded episode to success or timeout.
+
+    ``record_frames`` keeps the observation camera's RGB frames in the trace; ``on_step`` is
+    called with the reset's observation and then each step's (an :class:`EpisodeVideo`'s
+    ``add``), after the step, so it cannot change what the controller sees.
+    """
     task = env.task
     env.set_seed(seed)
     td = env.reset()
@@ -77,6 +89,8 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
     skin = getattr(env, "skin", None)
     arm = np.flatnonzero(skin.is_robot) if skin is not None else np.zeros(0, dtype=int)
     tr.link_names = tuple(env.model.body(int(b)).name for b in arm)
+    if on_step is not None:
+        on_step(td)
     while True:
         t = time.perf_counter()
         controller(td)
@@ -90,6 +104,8 @@ def run_episode(env, controller, seed: int, record_frames: bool = False) -> Epis
             tr.link_force.append(skin.body_force[arm].copy())
         if record_frames and keys.RGB in out.keys(True):
             tr.frames.append(out.get(keys.RGB).cpu().numpy())
+        if on_step is not None:
+            on_step(out)
         tr.steps += 1
         if out.get(keys.DONE).item():
             tr.success = bool(out.get(keys.SUCCESS).item())
@@ -164,7 +180,9 @@ class EpisodeJob:
     Results land in ``out/episodes/<label>/<seed>.json`` (+ ``.npz`` trace), both written
     atomically; a job whose JSON exists is finished (resumable runs skip it) provided the
     record's ``provenance`` (:mod:`tactic.eval.provenance`) equals this job's.
-    ``plot``/``video`` also write the force plot / mp4 of this episode next to ``out``.
+    ``plot``/``video`` also write the force plot / mp4 (:mod:`tactic.eval.video`, with its
+    png still) of this episode next to ``out``; ``video_size`` is the third-person view's
+    (width, height) in px.
     ``checkpoints`` are ``make_controller`` keywords (checkpoint files).
     """
 
@@ -177,6 +195,7 @@ class EpisodeJob:
     checkpoints: tuple[tuple[str, object], ...] = ()
     plot: bool = False
     video: bool = False
+    video_size: tuple[int, int] = (854, 480)
     provenance: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
@@ -240,24 +259,37 @@ def _loaded(job: EpisodeJob):
 def run_job(job: EpisodeJob) -> dict:
     """Run one episode job, write its JSON / trace (and plot / video), return its row."""
     from tactic.eval.files import write_json_atomic
-    from tactic.eval.report import plot_episode, write_video
+    from tactic.eval.report import plot_episode
 
     ctrl, env = _loaded(job)
     task = env.task
     job.path.parent.mkdir(parents=True, exist_ok=True)
+    out = Path(job.out)
+    stem = f"{job.label}_seed{job.seed}"
+    video = None
+    if job.video:
+        from tactic.envs.view import ViewConfig
+        from tactic.eval.video import EpisodeVideo
+
+        w, h = job.video_size
+        title = f"{job.label} on {job.task}, seed {job.seed}"
+        video = EpisodeVideo(env, out / f"{stem}.mp4", ViewConfig(width=w, height=h), title)
     t0 = time.perf_counter()
-    tr = run_episode(env, ctrl, job.seed, record_frames=job.video)
-    wall = time.perf_counter() - t0
+    try:
+        tr = run_episode(env, ctrl, job.seed, on_step=None if video is None else video.add)
+    except BaseException:
+        if video is not None:
+            video.abort()
+        raise
+    wall = time.perf_counter() - t0  # the video's rendering included when recording
     row = {
         "controller": job.label,
         "task": job.task,
         **episode_record(tr, task.control_dt, task.f_safe),
         "wall_s": wall,
     }
-    out = Path(job.out)
-    stem = f"{job.label}_seed{job.seed}"
-    if job.video and tr.frames:
-        write_video(tr.frames, tr.arrays()["forces"], task.f_safe, out / f"{stem}.mp4")
+    if video is not None:
+        video.close()
     if job.plot:
         title = f"{job.label}, {job.task} seed {job.seed}"
         plot_episode(
