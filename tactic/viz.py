@@ -1,4 +1,4 @@
-"""Pictures of what the controller sees: observation panels and episode plots."""
+"""Pictures of what the controller sees and of the task: observation panels, task pictures."""
 
 from __future__ import annotations
 
@@ -53,15 +53,60 @@ def observation_panel(
         groups: mount name per taxel, used to colour the bars.
     """
     plt = _plt()
+    _check_images(td)
+    fig, ax = plt.subplots(1, 5, figsize=(17, 3.6), gridspec_kw={"width_ratios": [1, 1, 1, 1, 1.6]})
+    _draw_observation(fig, ax, td, f_safe, groups)
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, out)
+
+
+def task_picture(
+    view: np.ndarray,
+    td: TensorDictBase,
+    out: str | Path,
+    f_safe: float | None = None,
+    title: str | None = None,
+    groups: tuple[str, ...] | None = None,
+) -> Path:
+    """The task as a person sees it above what the controller sees, written to ``out``.
+
+    Args:
+        view: third-person image (H, W, 3) uint8 (:class:`tactic.envs.view.ThirdPersonView`).
+        td: the observation of the same state, with the image keys of :mod:`tactic.keys`.
+        out, f_safe, title, groups: as for :func:`observation_panel`.
+    """
+    plt = _plt()
+    _check_images(td)
+    h, w = view.shape[:2]
+    fig = plt.figure(figsize=(17, 3.6 + 17 * h / w))
+    gs = fig.add_gridspec(2, 5, height_ratios=[17 * h / w, 3.6], width_ratios=[1, 1, 1, 1, 1.6])
+    top = fig.add_subplot(gs[0, :])
+    top.imshow(view)
+    top.set_axis_off()
+    top.set_title("the scene (pads coloured by force: yellow at f_min, red at F_safe, magenta "
+                  "above; orange: contact on an uncovered link; green: goal)")  # fmt: skip
+    ax = [fig.add_subplot(gs[1, k]) for k in range(5)]
+    _draw_observation(fig, ax, td, f_safe, groups)
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, out)
+
+
+def _check_images(td: TensorDictBase) -> None:
     missing = [k for k in (keys.RGB, keys.DEPTH, keys.SEGMENTATION, keys.PROXIMITY) if k not in td]
     if missing:
         raise KeyError(f"observation lacks image keys {missing}; create the env with images=True")
+
+
+def _draw_observation(fig, ax, td: TensorDictBase, f_safe, groups) -> None:
+    """RGB, depth, segmentation, mask and taxel-force bars into five axes ``ax``."""
+    plt = _plt()
     rgb = td.get(keys.RGB).cpu().numpy()
     depth = td.get(keys.DEPTH).cpu().numpy()
     seg = td.get(keys.SEGMENTATION).cpu().numpy()
     prox = td.get(keys.PROXIMITY).cpu().numpy()
     forces = td.get(keys.TACTILE).cpu().numpy()
-    fig, ax = plt.subplots(1, 5, figsize=(17, 3.6), gridspec_kw={"width_ratios": [1, 1, 1, 1, 1.6]})
     ax[0].imshow(rgb)
     ax[0].set_title("RGB")
     valid = depth > 0
@@ -90,9 +135,7 @@ def observation_panel(
     ax[4].set_xlabel("taxel (base -> hand)")
     ax[4].set_ylabel("normal force (N)")
     ax[4].set_title("taxel forces")
-    ax[4].set_xticks(idx)
+    if len(forces) <= 40:  # one tick per taxel while they stay readable
+        ax[4].set_xticks(idx)
     ax[4].tick_params(axis="x", labelsize=7)
     ax[4].set_ylim(0, max(1.0, float(forces.max()) * 1.2, (f_safe or 0) * 1.1))
-    if title:
-        fig.suptitle(title)
-    return save_figure(fig, out)

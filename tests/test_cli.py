@@ -46,6 +46,7 @@ def test_render_writes_a_panel(tmp_path):
                 "48",
                 "--steps",
                 "5",
+                "--panel-only",  # the controller's panel alone (tests/test_render.py: the rest)
             ]
         )
         == 0
