@@ -51,7 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("controller", help="latency breakdown of control steps in the Maze")
     c.add_argument("--controller", default="tactic")
     c.add_argument("--steps", type=positive_int, default=120)
-    c.add_argument("--task", default="maze")
+    c.add_argument(
+        "--task",
+        default="maze-v0",
+        help="the task of the episode (default maze-v0: the shipped models' task, so the "
+        "default learned controller runs)",
+    )
     add_checkpoint_options(c)
     c.add_argument(
         "--all-full",
