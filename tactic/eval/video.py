@@ -11,9 +11,11 @@ Each frame (:func:`compose_frame`) holds
 
 :class:`EpisodeVideo` streams the frames into an mp4 as the episode runs (a 60 s episode at
 480p would not fit in memory) and writes the frame with the largest pad force as a png
-still. Both files appear atomically. Software EGL renders the 480p view in about a tenth of
-a second on this project's CPU (docs/benchmarks.md), which is why videos are opt-in
-(``tactic eval --video``) and an evaluation without them renders nothing extra.
+still. Both files appear atomically. Software EGL rendering is slow: on this project's 2-core
+CPU the 854 x 480 view took 69-131 ms a frame on a lightly shared machine, and on a heavily
+shared one (load 40-60) 1.24 s for the view and 2.95 s for a whole frame against 89 ms for an
+image-free environment step. Videos are therefore opt-in (``tactic eval --video``); an
+evaluation without them renders nothing extra.
 """
 
 from __future__ import annotations
