@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 
 from tactic import keys
 from tactic.eval.metrics import (
@@ -77,12 +78,16 @@ def run_episode(
     seed: int,
     record_frames: bool = False,
     on_step: Callable[[int, object, object], None] | None = None,
+    on_observation: Callable[[TensorDictBase], object] | None = None,
 ) -> EpisodeTrace:
     """Run one seeded episode to success or timeout.
 
     ``on_step(t, td, controller)`` (e.g. :meth:`tactic.eval.rerun_log.RerunLogger.episode`)
     is called at each step with the observation ``o_t`` holding its chosen action, before the
-    env executes it.
+    env executes it. ``on_observation`` is called with the reset's observation and then each
+    step's (an :class:`~tactic.eval.video.EpisodeVideo`'s ``add``), after the step, so it cannot
+    change what the controller sees. ``record_frames`` keeps the observation camera's RGB
+    frames in the trace.
     """
     task = env.task
     env.set_seed(seed)
@@ -93,6 +98,8 @@ def run_episode(
     skin = getattr(env, "skin", None)
     arm = np.flatnonzero(skin.is_robot) if skin is not None else np.zeros(0, dtype=int)
     tr.link_names = tuple(env.model.body(int(b)).name for b in arm)
+    if on_observation is not None:
+        on_observation(td)
     while True:
         t = time.perf_counter()
         controller(td)
@@ -108,6 +115,8 @@ def run_episode(
             tr.link_force.append(skin.body_force[arm].copy())
         if record_frames and keys.RGB in out.keys(True):
             tr.frames.append(out.get(keys.RGB).cpu().numpy())
+        if on_observation is not None:
+            on_observation(out)
         tr.steps += 1
         if out.get(keys.DONE).item():
             tr.success = bool(out.get(keys.SUCCESS).item())
@@ -182,7 +191,9 @@ class EpisodeJob:
     Results land in ``out/episodes/<label>/<seed>.json`` (+ ``.npz`` trace), both written
     atomically; a job whose JSON exists is finished (resumable runs skip it) provided the
     record's ``provenance`` (:mod:`tactic.eval.provenance`) equals this job's.
-    ``plot``/``video`` also write the force plot / mp4 of this episode next to ``out``.
+    ``plot``/``video`` also write the force plot / mp4 (:mod:`tactic.eval.video`, with its
+    png still) of this episode next to ``out``; ``video_size`` is the third-person view's
+    (width, height) in px.
     ``checkpoints`` are ``make_controller`` keywords (checkpoint files).
     """
 
@@ -195,6 +206,7 @@ class EpisodeJob:
     checkpoints: tuple[tuple[str, object], ...] = ()
     plot: bool = False
     video: bool = False
+    video_size: tuple[int, int] = (854, 480)
     provenance: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
@@ -267,13 +279,32 @@ class JobResult:
 
 
 def execute_job(job: EpisodeJob) -> JobResult:
-    """Run one episode job; writes nothing (a Ray task runs this, the driver writes the
-    files with :func:`write_job`)."""
+    """Run one episode job; writes nothing but the streamed video (a Ray task runs this, the
+    driver writes the record files with :func:`write_job`)."""
     ctrl, env = _loaded(job)
     task = env.task
+    video = None
+    if job.video:
+        from tactic.envs.view import ViewConfig
+        from tactic.eval.video import EpisodeVideo
+
+        out = Path(job.out)
+        out.mkdir(parents=True, exist_ok=True)
+        w, h = job.video_size
+        title = f"{job.label} on {job.task}, seed {job.seed}"
+        video = EpisodeVideo(env, out / f"{job.label}_seed{job.seed}.mp4",
+                             ViewConfig(width=w, height=h), title)  # fmt: skip
     t0 = time.perf_counter()
-    tr = run_episode(env, ctrl, job.seed, record_frames=job.video)
-    wall = time.perf_counter() - t0
+    try:
+        tr = run_episode(env, ctrl, job.seed,
+                         on_observation=None if video is None else video.add)  # fmt: skip
+    except BaseException:
+        if video is not None:
+            video.abort()
+        raise
+    wall = time.perf_counter() - t0  # the video's rendering included when recording
+    if video is not None:
+        video.close()
     row = {
         "controller": job.label,
         "task": job.task,
@@ -284,16 +315,14 @@ def execute_job(job: EpisodeJob) -> JobResult:
 
 
 def write_job(job: EpisodeJob, res: JobResult) -> dict:
-    """Write a finished job's trace (and plot / video) and, last, its JSON; returns the row."""
+    """Write a finished job's trace (and plot) and, last, its JSON; returns the row."""
     from tactic.eval.files import write_json_atomic
-    from tactic.eval.report import plot_episode, write_video
+    from tactic.eval.report import plot_episode
 
     tr = res.trace
     job.path.parent.mkdir(parents=True, exist_ok=True)
     out = Path(job.out)
     stem = f"{job.label}_seed{job.seed}"
-    if job.video and tr.frames:
-        write_video(tr.frames, tr.arrays()["forces"], res.f_safe, out / f"{stem}.mp4")
     if job.plot:
         title = f"{job.label}, {job.task} seed {job.seed}"
         plot_episode(tr.arrays(), res.control_dt, res.f_safe, out / f"{stem}_forces.png",
