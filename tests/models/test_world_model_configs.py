@@ -15,6 +15,7 @@ WORLD_MODEL_CONFIGS = [
     "maze/world_model_notac.yaml",
     "maze/world_model_notacnomask.yaml",
     "maze/draft_cpu.yaml",
+    "maze/draft_cpu_v1.yaml",
 ]
 MODEL_CLASSES = ("tactic.models.WorldModel", "tactic.models.DraftWorldModel")
 
@@ -113,7 +114,8 @@ def test_cli_checkpoints_load_safely_and_reproduce(episode_dataset, tmp_path, mo
     wm = WorldModel.load(wm_path)
     assert wm.hparams.image_size == (16, 16) and wm.latent_dim == 384
     draft_path = _train_one_epoch(
-        "maze/draft_cpu.yaml", episode_dataset, tmp_path, "--model.init_args.teacher", str(wm_path)
+        "maze/draft_cpu.yaml",
+    "maze/draft_cpu_v1.yaml", episode_dataset, tmp_path, "--model.init_args.teacher", str(wm_path)
     )
     wm_path.unlink()  # the draft checkpoint carries the full model
     draft = DraftWorldModel.load(draft_path)
