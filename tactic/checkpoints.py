@@ -47,6 +47,9 @@ SHIPPED = {
 }
 
 
+# roles whose file is not shipped (too large for the package): train them (docs/baselines.md)
+NOT_SHIPPED = frozenset({"tdmpc2"})
+
 # roles trained on one task's data: with a task group they are searched in its subfolder only
 TASK_ROLES = frozenset(
     {"world_model", "world_model_notac", "world_model_notacnomask", "draft", "value"}

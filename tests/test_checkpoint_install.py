@@ -10,7 +10,14 @@ from pathlib import Path
 import pytest
 
 from tactic import checkpoints
-from tactic.checkpoints import ENV_VAR, PACKAGE_DIR, SHIPPED, checkpoint_dirs, resolve_checkpoint
+from tactic.checkpoints import (
+    ENV_VAR,
+    NOT_SHIPPED,
+    PACKAGE_DIR,
+    SHIPPED,
+    checkpoint_dirs,
+    resolve_checkpoint,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -20,7 +27,7 @@ def test_package_dir_holds_every_shipped_file():
     pkg = Path(checkpoints.__file__).resolve().parent / PACKAGE_DIR
     assert pkg.is_dir()
     for role, name in SHIPPED.items():
-        assert (pkg / name).is_file(), role
+        assert (pkg / name).is_file() or role in NOT_SHIPPED, role
     assert pkg.resolve() == (ROOT / "checkpoints").resolve()
     # listed once, not again as the checkout's folder
     resolved = [d.resolve() for d in checkpoint_dirs()]

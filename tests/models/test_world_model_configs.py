@@ -114,8 +114,7 @@ def test_cli_checkpoints_load_safely_and_reproduce(episode_dataset, tmp_path, mo
     wm = WorldModel.load(wm_path)
     assert wm.hparams.image_size == (16, 16) and wm.latent_dim == 384
     draft_path = _train_one_epoch(
-        "maze/draft_cpu.yaml",
-    "maze/draft_cpu_v1.yaml", episode_dataset, tmp_path, "--model.init_args.teacher", str(wm_path)
+        "maze/draft_cpu.yaml", episode_dataset, tmp_path, "--model.init_args.teacher", str(wm_path)
     )
     wm_path.unlink()  # the draft checkpoint carries the full model
     draft = DraftWorldModel.load(draft_path)

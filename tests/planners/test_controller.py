@@ -55,7 +55,10 @@ def _obs(**over):
 
 # ------------------------------------------------------------------ registry
 def test_all_controllers_registered_with_metadata():
-    assert CONTROLLERS.names() == sorted([*NAMES, "joint-p", "straight-ee"])
+    names = set(CONTROLLERS.names())
+    assert {*NAMES, "joint-p", "straight-ee"} <= names
+    for name in sorted(names):  # the baselines too: every controller says what it is
+        assert CONTROLLERS[name].description, name
     for name in NAMES:
         info = CONTROLLERS[name]
         assert info.description and info.uses_images == (not name.startswith("tactic-k"))
