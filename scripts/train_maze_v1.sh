@@ -20,5 +20,6 @@ if [ ! -f checkpoints/maze/draft_cpu.ckpt ]; then
 fi
 if [ ! -f checkpoints/maze/value_iql.ckpt ]; then
   tactic fit --config configs/maze/value_iql_v1.yaml
-  cp "$(last runs/value_iql_v1)" checkpoints/maze/value_iql.ckpt
+  # weights, hyper-parameters and the value format only (no optimizer state: 20.6 -> 7.9 MB)
+  python -c "import sys, torch; c = torch.load(sys.argv[1], weights_only=True); torch.save({k: c[k] for k in ('state_dict', 'hyper_parameters', 'hparams_name', 'tactic_value_format', 'epoch', 'global_step', 'pytorch-lightning_version') if k in c}, sys.argv[2])" "$(last runs/value_iql_v1)" checkpoints/maze/value_iql.ckpt
 fi
