@@ -31,6 +31,7 @@ SHIPPED = {
     "self_collision_kinova3": "self_collision_kinova3.pt",
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
+    "dreamerv3": "dreamerv3_maze.ckpt",
 }
 
 

@@ -33,6 +33,7 @@ CHECKPOINT_OPTIONS = {
     "value": ("--value", "IQL value checkpoint (terminal value)"),
     "self_collision": ("--self-collision", "self-collision classifier (the c_coll cost)"),
     "tdmpc2": ("--tdmpc2", "TD-MPC2 baseline checkpoint (the tdmpc2 controller)"),
+    "dreamerv3": ("--dreamerv3", "DreamerV3 baseline checkpoint (the dreamerv3 controller)"),
 }
 
 

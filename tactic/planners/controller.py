@@ -532,3 +532,4 @@ _kin("tactic-k-nocasa", "TACTIC-K with the base STORM sampler (no shaping, no QP
 # the sanity baselines register themselves beside the planner variants
 import tactic.baselines.sanity  # noqa: E402, F401
 import tactic.baselines.tdmpc2  # noqa: E402, F401
+import tactic.baselines.dreamerv3  # noqa: E402, F401
