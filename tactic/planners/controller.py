@@ -530,6 +530,6 @@ _kin("tactic-k-nocasa", "TACTIC-K with the base STORM sampler (no shaping, no QP
      False, False)  # fmt: skip
 
 # the sanity baselines register themselves beside the planner variants
+import tactic.baselines.dreamerv3  # noqa: E402, F401
 import tactic.baselines.sanity  # noqa: E402, F401
 import tactic.baselines.tdmpc2  # noqa: E402, F401
-import tactic.baselines.dreamerv3  # noqa: E402, F401

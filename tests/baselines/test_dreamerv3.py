@@ -172,7 +172,7 @@ def test_controller_round_trip_on_the_maze(tmp_path, monkeypatch):
     trainer.save_checkpoint(path, weights_only=True)
     ctrl = make_controller("dreamerv3", task=task, seed=0)  # found via $TACTIC_CHECKPOINTS
     ref = m.controller(seed=0)
-    td = env.reset()
+    td = td0 = env.reset()
     ctrl.reset()
     ref.reset()
     limit = torch.tensor(QD_MAX)
@@ -184,9 +184,10 @@ def test_controller_round_trip_on_the_maze(tmp_path, monkeypatch):
         us.append(u)
         td = env.step(td)["next"]
     env.close()
-    # the filter carries state: a reset repeats the first action
+    # the filter carries state (later steps differ); a reset repeats the first action
+    assert not torch.equal(us[0], us[2])
     ctrl.reset()
-    assert ctrl._carry is None
+    torch.testing.assert_close(ctrl(td0.clone()).get(keys.ACTION), us[0], rtol=0, atol=0)
     # a checkpoint for another skin is refused with a message naming both
     env22 = make("maze-v0", seed=0, images=False)
     with pytest.raises(ValueError, match="taxels"):

@@ -55,7 +55,8 @@ def _obs(**over):
 
 # ------------------------------------------------------------------ registry
 def test_all_controllers_registered_with_metadata():
-    assert CONTROLLERS.names() == sorted([*NAMES, "joint-p", "straight-ee"])
+    baselines = ["joint-p", "straight-ee", "tdmpc2", "tdmpc2-cpu", "dreamerv3"]
+    assert CONTROLLERS.names() == sorted([*NAMES, *baselines])
     for name in NAMES:
         info = CONTROLLERS[name]
         assert info.description and info.uses_images == (not name.startswith("tactic-k"))
