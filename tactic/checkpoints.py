@@ -44,11 +44,12 @@ SHIPPED = {
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
     "diffusion_policy": "diffusion_policy_maze.ckpt",
+    "dreamerv3": "dreamerv3_maze.ckpt",
 }
 
 
 # roles whose file is not shipped (too large for the package): train them (docs/baselines.md)
-NOT_SHIPPED = frozenset({"tdmpc2"})
+NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3"})
 
 # roles trained on one task's data: with a task group they are searched in its subfolder only
 TASK_ROLES = frozenset(

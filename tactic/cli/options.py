@@ -41,6 +41,7 @@ CHECKPOINT_OPTIONS = {
     "self_collision": ("--self-collision", "self-collision classifier (the c_coll cost)"),
     "tdmpc2": ("--tdmpc2", "TD-MPC2 baseline checkpoint (the tdmpc2 controller)"),
     "diffusion_policy": ("--diffusion-policy", "Diffusion Policy checkpoint (diffusion-policy)"),
+    "dreamerv3": ("--dreamerv3", "DreamerV3 baseline checkpoint (the dreamerv3 controller)"),
 }
 
 

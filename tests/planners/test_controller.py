@@ -59,6 +59,8 @@ def test_all_controllers_registered_with_metadata():
     assert {*NAMES, "joint-p", "straight-ee"} <= names
     for name in sorted(names):  # the baselines too: every controller says what it is
         assert CONTROLLERS[name].description, name
+    baselines = {"diffusion-policy", "tdmpc2", "tdmpc2-cpu", "dreamerv3"}
+    assert baselines <= names
     for name in NAMES:
         info = CONTROLLERS[name]
         assert info.description and info.uses_images == (not name.startswith("tactic-k"))
