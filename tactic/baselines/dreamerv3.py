@@ -98,12 +98,10 @@ from torchrl.objectives.utils import ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from tactic import keys
-from tactic.baselines.offline import ObservationLayout, OfflineObservationEncoder
-from tactic.checkpoints import resolve_checkpoint
+from tactic.baselines.offline import ObservationLayout, OfflineObservationEncoder, load_for_task
 from tactic.envs.task import TaskSpec
 from tactic.models.world_model import CHECKPOINT_FORMAT, check_checkpoint, load_checked
 from tactic.planners.controller import CONTROLLERS
-from tactic.robots import DEFAULT_ROBOT, load_robot
 
 log = logging.getLogger(__name__)
 
@@ -562,29 +560,7 @@ def build_dreamerv3(
             to train one: ``tactic fit --config configs/maze/dreamerv3.yaml``).
         ValueError: the checkpoint was trained for another robot or skin.
     """
-    try:
-        path = resolve_checkpoint(dreamerv3, "dreamerv3")
-    except FileNotFoundError as e:
-        if dreamerv3 is not None:
-            raise
-        raise FileNotFoundError(
-            f"{e}. Train one with `tactic fit --config configs/maze/dreamerv3.yaml "
-            "--data.init_args.root <dataset>` and pass it (`tactic eval --dreamerv3 <ckpt>`)"
-        ) from None
-    model = DreamerV3.load(path)
-    if task is not None:
-        robot = load_robot(task.robot or DEFAULT_ROBOT, skin=task.skin)
-        if model.hparams.n_taxels != task.n_taxels or model.n_dof != task.n_dof:
-            raise ValueError(
-                f"dreamerv3 checkpoint {path} was trained for {model.n_dof} joints and "
-                f"{model.hparams.n_taxels} taxels; task {task.name} has {task.n_dof} joints "
-                f"and {task.n_taxels} taxels (skin {task.skin})"
-            )
-        if not torch.allclose(model.qd_max, robot.qd_max.to(torch.float32)):
-            raise ValueError(
-                f"dreamerv3 checkpoint {path} scales actions by qd_max {model.qd_max.tolist()}, "
-                f"the task's robot has {robot.qd_max.tolist()}"
-            )
+    model = load_for_task(DreamerV3, dreamerv3, "dreamerv3", task)
     return model.controller(seed=seed)
 
 

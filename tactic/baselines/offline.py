@@ -383,3 +383,42 @@ def dataset_layout(root: str | Path) -> ObservationLayout:
     meta = json.loads((Path(root) / "metadata.json").read_text())
     size = tuple(meta["image_size"]) if meta.get("images") else None
     return ObservationLayout(meta["robot"]["n_dof"], meta["robot"]["n_taxels"], size)
+
+
+def load_for_task(cls, path: str | Path | None, role: str, task=None):
+    """Load a baseline checkpoint (``cls.load``) for ``role`` (a key of
+    :data:`tactic.checkpoints.SHIPPED`, also its ``configs/maze/<role>.yaml`` and its
+    ``tactic eval --<role>`` option) and check it against the task's robot.
+
+    Raises:
+        FileNotFoundError: no checkpoint (the message says where it was looked for and how to
+            train one).
+        ValueError: the checkpoint was trained for another joint count, skin or speed limits.
+    """
+    from tactic.checkpoints import resolve_checkpoint
+    from tactic.robots import DEFAULT_ROBOT, load_robot
+
+    try:
+        path = resolve_checkpoint(path, role)
+    except FileNotFoundError as e:
+        if path is not None:
+            raise
+        raise FileNotFoundError(
+            f"{e}. Train one with `tactic fit --config configs/maze/{role}.yaml "
+            f"--data.init_args.root <dataset>` and pass it (`tactic eval --{role} <ckpt>`)"
+        ) from None
+    model = cls.load(path)
+    if task is not None:
+        robot = load_robot(task.robot or DEFAULT_ROBOT, skin=task.skin)
+        if model.hparams.n_taxels != task.n_taxels or model.n_dof != task.n_dof:
+            raise ValueError(
+                f"{role} checkpoint {path} was trained for {model.n_dof} joints and "
+                f"{model.hparams.n_taxels} taxels; task {task.name} has {task.n_dof} joints "
+                f"and {task.n_taxels} taxels (skin {task.skin})"
+            )
+        if not torch.allclose(model.qd_max, robot.qd_max.to(torch.float32)):
+            raise ValueError(
+                f"{role} checkpoint {path} scales actions by qd_max {model.qd_max.tolist()}, "
+                f"the task's robot has {robot.qd_max.tolist()}"
+            )
+    return model

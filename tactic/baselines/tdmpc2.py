@@ -53,12 +53,10 @@ from torchrl.modules.models.tdmpc2 import _TdMpc2PolicyPrior
 from torchrl.objectives import TdMpc2Loss
 
 from tactic import keys
-from tactic.baselines.offline import ObservationLayout, OfflineObservationEncoder
-from tactic.checkpoints import resolve_checkpoint
+from tactic.baselines.offline import ObservationLayout, OfflineObservationEncoder, load_for_task
 from tactic.envs.task import TaskSpec
 from tactic.models.world_model import CHECKPOINT_FORMAT, check_checkpoint, load_checked
 from tactic.planners.controller import CONTROLLERS
-from tactic.robots import DEFAULT_ROBOT, load_robot
 
 log = logging.getLogger(__name__)
 
@@ -456,29 +454,7 @@ def build_tdmpc2(
             to train one: ``tactic fit --config configs/maze/tdmpc2.yaml``).
         ValueError: the checkpoint was trained for another robot or skin.
     """
-    try:
-        path = resolve_checkpoint(tdmpc2, "tdmpc2")
-    except FileNotFoundError as e:
-        if tdmpc2 is not None:
-            raise
-        raise FileNotFoundError(
-            f"{e}. Train one with `tactic fit --config configs/maze/tdmpc2.yaml "
-            "--data.init_args.root <dataset>` and pass it (`tactic eval --tdmpc2 <ckpt>`)"
-        ) from None
-    model = TDMPC2.load(path)
-    if task is not None:
-        robot = load_robot(task.robot or DEFAULT_ROBOT, skin=task.skin)
-        if model.hparams.n_taxels != task.n_taxels or model.n_dof != task.n_dof:
-            raise ValueError(
-                f"tdmpc2 checkpoint {path} was trained for {model.n_dof} joints and "
-                f"{model.hparams.n_taxels} taxels; task {task.name} has {task.n_dof} joints and "
-                f"{task.n_taxels} taxels (skin {task.skin})"
-            )
-        if not torch.allclose(model.qd_max, robot.qd_max.to(torch.float32)):
-            raise ValueError(
-                f"tdmpc2 checkpoint {path} scales actions by qd_max {model.qd_max.tolist()}, "
-                f"the task's robot has {robot.qd_max.tolist()}"
-            )
+    model = load_for_task(TDMPC2, tdmpc2, "tdmpc2", task)
     given = {"num_samples": num_samples, "num_elites": num_elites,
              "num_pi_trajs": num_pi_trajs, "iterations": iterations}  # fmt: skip
     overrides = {k: v for k, v in given.items() if v is not None}
