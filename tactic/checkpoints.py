@@ -40,6 +40,8 @@ SHIPPED = {
     "world_model_notacnomask": "world_model_notacnomask.ckpt",
     "draft": "draft_cpu.ckpt",
     "value": "value_iql.ckpt",
+    "value_notac": "value_iql_notac.ckpt",
+    "value_notacnomask": "value_iql_notacnomask.ckpt",
     "self_collision_kinova3": "self_collision_kinova3.pt",
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
@@ -53,7 +55,15 @@ NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3"})
 
 # roles trained on one task's data: with a task group they are searched in its subfolder only
 TASK_ROLES = frozenset(
-    {"world_model", "world_model_notac", "world_model_notacnomask", "draft", "value"}
+    {
+        "world_model",
+        "world_model_notac",
+        "world_model_notacnomask",
+        "draft",
+        "value",
+        "value_notac",
+        "value_notacnomask",
+    }
 )
 
 

@@ -22,11 +22,12 @@ from pathlib import Path
 
 import tactic
 
-# the options of a learned controller and their shipped roles (tactic.checkpoints.SHIPPED)
+# the options of a learned controller that declares no roles of its own and their shipped
+# roles (tactic.checkpoints.SHIPPED); the TACTIC variants declare theirs (checkpoint_roles)
 LEARNED_ROLES = {
     "world_model": ("world_model", "world_model_notac", "world_model_notacnomask"),
     "draft": ("draft",),
-    "value": ("value",),
+    "value": ("value", "value_notac", "value_notacnomask"),
 }
 
 # fields compared between a record and a rerun, in the order differences are reported
@@ -88,8 +89,9 @@ def checkpoint_files(
 
     An explicit file stands for its option; otherwise every shipped file of the option's
     roles that is found (:func:`tactic.checkpoints.resolve_checkpoint`) is listed, so a
-    change to any of them makes the episodes stale (conservative: a learned variant lists
-    all three shipped world models, though it loads one).
+    change to any of them makes the episodes stale. A learned controller without declared roles
+    lists every shipped world model and value (conservative); the TACTIC variants declare the
+    roles they load (``tactic-notac``: its world model and its value).
     """
     from tactic.checkpoints import SHIPPED, resolve_checkpoint
     from tactic.planners.collision import checkpoint_role

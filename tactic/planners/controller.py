@@ -405,6 +405,14 @@ def check_modalities(world, role: str, path: Path | str) -> None:
         )
 
 
+# the terminal value trained on each world model's latents (checkpoint role of each)
+VALUE_ROLES = {
+    "world_model": "value",
+    "world_model_notac": "value_notac",
+    "world_model_notacnomask": "value_notacnomask",
+}
+
+
 def same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
     """Whether two modules hold the same parameters and buffers (names, shapes, values)."""
     sa, sb = a.state_dict(), b.state_dict()
@@ -475,12 +483,11 @@ def _hybrid(
                     world_path,
                 )
     terminal = None
-    # the shipped value scores the full model's latents; ablation models have their own
-    # latent size, so they get no value term unless one trained on them is passed
-    own_value = value is not None or role == "world_model"
+    # each world model has its own value (trained on its latents: VALUE_ROLES); where a task
+    # ships none for an ablation model, that variant runs without the value term
     value_path = None
-    if use_value and own_value:
-        value_path = resolve_checkpoint(value, "value", required=False, group=group)
+    if use_value:
+        value_path = resolve_checkpoint(value, VALUE_ROLES[role], required=False, group=group)
     if value_path is not None:
         iql = GoalConditionedIQL.load(value_path, latent_dim=world.latent_dim, map_location=device)
         terminal = value_terminal(iql, hcfg.lambda_v)
@@ -505,7 +512,14 @@ def _learned(
         drop.append("draft")
     flags = dict(use_kinematics=use_kinematics, use_shaping=use_shaping, use_qp=use_qp)
     build = _variant(_hybrid, drop, use_value=use_value, role=role, **flags)
-    CONTROLLERS.register(name, build, description=description, uses_images=True)
+    # the shipped files this variant may load (hashed into its episodes' provenance)
+    roles = {"world_model": (role,)}
+    if role == "world_model":
+        roles["draft"] = ("draft",)
+    if use_value:
+        roles["value"] = (VALUE_ROLES[role],)
+    CONTROLLERS.register(name, build, description=description, uses_images=True,
+                         checkpoint_roles=roles)  # fmt: skip
 
 
 def _kin(name: str, description: str, use_shaping: bool, use_qp: bool) -> None:

@@ -14,6 +14,8 @@ WORLD_MODEL_CONFIGS = [
     "maze/world_model_cpu_v1.yaml",
     "maze/world_model_notac.yaml",
     "maze/world_model_notacnomask.yaml",
+    "maze/world_model_notac_v1.yaml",
+    "maze/world_model_notacnomask_v1.yaml",
     "maze/draft_cpu.yaml",
     "maze/draft_cpu_v1.yaml",
 ]
