@@ -15,7 +15,9 @@ also write ``report.md`` (a table per paper table and the cost of the run).
 Each episode record carries what produced it (task, controller, seed, episode cap,
 checkpoint SHA-256s, tactic version and source hash): a rerun into the same ``--out`` with
 other settings is refused with what differs, or reruns those episodes with
-``--overwrite-stale`` (which also reruns unreadable records). Every file is written
+``--overwrite-stale`` (which also reruns unreadable records). ``--set hybrid.w_goal=5``
+changes a planner setting (:mod:`tactic.planners.overrides`; recorded in the provenance, so
+a sweep writes each value to its own ``--out``). Every file is written
 atomically. ``--workers N`` runs episodes in N spawned processes (each with ``--threads``
 torch threads); results equal a serial run's. ``--backend ray`` runs every episode as one
 Ray task instead (a local Ray instance, or a cluster with ``--ray-address``; ``--ray-cpus`` /
@@ -95,6 +97,15 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
         "taxel forces, contact normals, actions, RGB-D and mask, planned paths; needs "
         "pip install 'tactic[viz]')",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="change a planner setting, e.g. --set hybrid.w_goal=5 --set mppi.n_particles=200 "
+        "(sections: mppi, cost, hybrid; nested by dots: mppi.shaping.sigma_null); each "
+        "controller gets the sections it takes; recorded in every episode's provenance",
+    )
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (per worker)")
     p.add_argument(
         "--workers",
@@ -140,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as e:
         p.error(str(e))
     _check_used(p, ckpts, [r.controller for r in runs])
+    args.overrides = _overrides(p, args.set, [r.controller for r in runs])
     try:
         args.ray = ray_config(args, workers_given=args.workers is not None)
     except (ImportError, ValueError) as e:
@@ -149,6 +161,22 @@ def main(argv: list[str] | None = None) -> int:
         ckpts = {k: str(Path(v).resolve()) for k, v in ckpts.items()}
     with checkpoint_dir(args.checkpoints):
         return _run(p, args, argv, runs, ckpts)
+
+
+def _overrides(p: VerbParser, items: list[str], controllers: list[str]) -> tuple:
+    """``--set`` items parsed; a section that no selected controller takes is an error."""
+    from tactic.planners.overrides import applicable, parse_overrides
+
+    try:
+        overrides = parse_overrides(items)
+    except ValueError as e:
+        p.error(str(e))
+    used = {k for c in dict.fromkeys(controllers) for k, _ in applicable(c, overrides)}
+    unused = [k for k, _ in overrides if k not in used]
+    if unused:
+        names = ", ".join(dict.fromkeys(controllers))
+        p.error(f"--set {', '.join(unused)} given, but no selected controller ({names}) takes it")
+    return overrides
 
 
 def _check_used(p: VerbParser, ckpts: dict, controllers: list[str]) -> None:
@@ -188,7 +216,8 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
             env_options = {"skin_layout": args.skin} if args.skin else {}
             prepared = prepare_jobs(runs, out, seeds, args.max_steps, ckpts, args.video,
                                     skip_missing=bool(args.suite), env_options=env_options,
-                                    video_size=tuple(args.video_size))  # fmt: skip
+                                    video_size=tuple(args.video_size),
+                                    overrides=args.overrides)  # fmt: skip
             jobs, missing = prepared.jobs, prepared.missing
             todo = pending_jobs(jobs, args.overwrite_stale)
         except (FileNotFoundError, StaleResults, ValueError) as e:  # ValueError: a model
@@ -229,7 +258,8 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     name = None if interrupted is None else signal.Signals(interrupted.signum).name
     summary = write_summary(out, rows, args.task, seeds, command, interrupted=name)
     if interrupted is None and args.rerun:
-        _rerun_episodes(runs, missing, seeds, Path(args.rerun), args.max_steps, ckpts)
+        _rerun_episodes(runs, missing, seeds, Path(args.rerun), args.max_steps, ckpts,
+                        args.overrides)  # fmt: skip
     print(markdown_table(summary))
     if args.suite:
         from tactic.eval.files import write_text_atomic
@@ -241,7 +271,7 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     return 0 if interrupted is None else interrupted.exit_code
 
 
-def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts) -> None:
+def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts, overrides=()) -> None:
     """The first seed of each run again, in this process, logged to ``path`` (rerun).
 
     Episodes are seeded and controllers reset, so this is the evaluated episode; the env
@@ -252,6 +282,7 @@ def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts) -> None:
     from tactic.eval.rerun_log import RerunLogger
     from tactic.eval.runner import run_episode
     from tactic.planners.controller import make_controller
+    from tactic.planners.overrides import applicable, override_options
 
     env_kwargs = {"max_steps": max_steps} if max_steps else {}
     logger = None
@@ -263,9 +294,9 @@ def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts) -> None:
             task = env.task
             if logger is None:
                 logger = RerunLogger(path, env.robot, task.f_safe, task.f_min, task.control_dt)
-            ctrl = make_controller(
-                r.controller, task=task, **controller_checkpoints(r.controller, ckpts)
-            )
+            options = override_options(applicable(r.controller, overrides))
+            ckpt = controller_checkpoints(r.controller, ckpts)
+            ctrl = make_controller(r.controller, task=task, **ckpt, **options)
             run_episode(env, ctrl, seeds[0], on_step=logger.episode(r.label))
             env.close()
     finally:

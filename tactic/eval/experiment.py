@@ -67,6 +67,7 @@ def prepare_jobs(
     skip_missing: bool = False,
     env_options: dict | None = None,
     video_size: tuple[int, int] = (854, 480),
+    overrides: tuple = (),
 ) -> PreparedRun:
     """Episode jobs for every run and seed, with their provenance.
 
@@ -80,6 +81,8 @@ def prepare_jobs(
         video: record the first episode of every controller as mp4
             (:mod:`tactic.eval.video`); ``video_size``: its third-person view, (W, H) px.
         env_options: other keywords of the task's constructor (e.g. ``skin_layout``).
+        overrides: planner settings (:func:`tactic.planners.overrides.parse_overrides`); each
+            controller gets those of the sections it takes, recorded in its provenance.
         skip_missing: a controller whose checkpoint is not found, or does not fit the task
             (e.g. a world model trained on another skin), is left out (recorded in
             ``missing``) instead of stopping the run (suites).
@@ -90,6 +93,7 @@ def prepare_jobs(
     from tactic.envs import make
     from tactic.eval.provenance import checkpoint_files, episode_provenance, sha256_file
     from tactic.planners.controller import CONTROLLERS, make_controller
+    from tactic.planners.overrides import applicable, override_options
 
     checkpoints = dict(checkpoints or {})
     env_kwargs = (("max_steps", max_steps),) if max_steps else ()
@@ -103,9 +107,10 @@ def prepare_jobs(
     for run in runs:
         spec = prepared.tasks[run.task]
         ckpts = controller_checkpoints(run.controller, checkpoints)
+        own = applicable(run.controller, tuple(overrides))
         if run.controller not in built:
             try:  # fail fast on a missing checkpoint, before any worker starts
-                make_controller(run.controller, task=spec, **ckpts)
+                make_controller(run.controller, task=spec, **ckpts, **override_options(own))
             except (FileNotFoundError, ValueError) as e:  # missing, or made for another task
                 if not skip_missing:
                     raise
@@ -119,7 +124,7 @@ def prepare_jobs(
         env_options = {k: v for k, v in env_kwargs if k != "max_steps"}
         for i, seed in enumerate(seeds):
             prov = episode_provenance(run.task, run.controller, seed, spec.max_steps,
-                                      env_options, built[run.controller])  # fmt: skip
+                                      env_options, built[run.controller], own)  # fmt: skip
             prepared.jobs.append(
                 EpisodeJob(
                     run.task,
@@ -132,6 +137,7 @@ def prepare_jobs(
                     plot=i == 0,
                     video=video and i == 0,
                     video_size=tuple(video_size),
+                    overrides=own,
                     provenance=prov,
                 )
             )

@@ -31,8 +31,10 @@ LEARNED_ROLES = {
 }
 
 # fields compared between a record and a rerun, in the order differences are reported
-COMPARED = ("task", "controller", "seed", "max_steps", "env_options", "checkpoints",
-            "tactic_version", "source_sha256")  # fmt: skip
+COMPARED = ("task", "controller", "seed", "max_steps", "env_options", "overrides",
+            "checkpoints", "tactic_version", "source_sha256")  # fmt: skip
+# fields older records lack, and the value they stood for
+DEFAULTS = {"overrides": {}}
 
 
 @functools.lru_cache(maxsize=64)
@@ -121,6 +123,7 @@ def episode_provenance(
     max_steps: int,
     env_options: dict | None = None,
     checkpoint_hashes: dict[str, str] | None = None,
+    overrides: tuple = (),
 ) -> dict:
     """The provenance record of one episode (JSON-ready).
 
@@ -132,6 +135,8 @@ def episode_provenance(
         env_options: other options given to the task's constructor.
         checkpoint_hashes: role -> SHA-256 of each checkpoint file (see
             :func:`checkpoint_files`, :func:`sha256_file`).
+        overrides: planner settings ``(("hybrid.w_goal", 5.0), ...)`` the controller was built
+            with (:mod:`tactic.planners.overrides`).
     """
     return {
         "task": task,
@@ -139,6 +144,7 @@ def episode_provenance(
         "seed": int(seed),
         "max_steps": int(max_steps),
         "env_options": dict(sorted((env_options or {}).items())),
+        "overrides": dict(sorted(overrides)),
         "checkpoints": dict(sorted((checkpoint_hashes or {}).items())),
         "tactic_version": tactic.__version__,
         "source_sha256": source_sha256(),
@@ -154,7 +160,7 @@ def differences(recorded: dict | None, expected: dict) -> list[str]:
         return ["recorded without provenance (an older tactic eval)"]
     out = []
     for k in COMPARED:
-        a, b = recorded.get(k), expected.get(k)
+        a, b = recorded.get(k, DEFAULTS.get(k)), expected.get(k, DEFAULTS.get(k))
         if a == b:
             continue
         if k == "checkpoints" and isinstance(a, dict) and isinstance(b, dict):

@@ -194,7 +194,8 @@ class EpisodeJob:
     ``plot``/``video`` also write the force plot / mp4 (:mod:`tactic.eval.video`, with its
     png still) of this episode next to ``out``; ``video_size`` is the third-person view's
     (width, height) in px.
-    ``checkpoints`` are ``make_controller`` keywords (checkpoint files).
+    ``checkpoints`` are ``make_controller`` keywords (checkpoint files); ``overrides`` planner
+    settings (:mod:`tactic.planners.overrides`).
     """
 
     task: str
@@ -207,6 +208,7 @@ class EpisodeJob:
     plot: bool = False
     video: bool = False
     video_size: tuple[int, int] = (854, 480)
+    overrides: tuple[tuple[str, object], ...] = ()
     provenance: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
@@ -255,14 +257,17 @@ def _loaded(job: EpisodeJob):
     from tactic.envs import make
     from tactic.planners.controller import CONTROLLERS, make_controller
 
-    key = (job.task, job.controller, job.env_kwargs, job.checkpoints)
+    from tactic.planners.overrides import override_options
+
+    key = (job.task, job.controller, job.env_kwargs, job.checkpoints, job.overrides)
     if key not in _LOADED:
         for _, env in _LOADED.values():
             env.close()
         _LOADED.clear()
         images = CONTROLLERS[job.controller].uses_images
         env = make(job.task, seed=job.seed, images=images, **dict(job.env_kwargs))
-        ctrl = make_controller(job.controller, task=env.task, **dict(job.checkpoints))
+        options = {**dict(job.checkpoints), **override_options(job.overrides)}
+        ctrl = make_controller(job.controller, task=env.task, **options)
         _LOADED[key] = (ctrl, env)
     return _LOADED[key]
 

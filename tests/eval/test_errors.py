@@ -37,6 +37,11 @@ def _one_line_error(capsys, argv) -> str:
         (["--draft", "/nonexistent/d.ckpt"], "--draft checkpoint /nonexistent/d.ckpt not found"),
         (["--checkpoints", "/nonexistent"], "--checkpoints /nonexistent is not a directory"),
         (["--world-model", "__file__"], "given, but no selected controller (tactic-k) takes it"),
+        (["--set", "hybrid.w_goal=3"], "--set hybrid.w_goal given, but no selected controller"),
+        (["--set", "mppi.n_particle=3"], "MPPIConfig has no field 'n_particle'"),
+        (["--set", "mppi.n_particles=x"], "mppi.n_particles=x: expected int"),
+        (["--set", "cost.f_safe=3"], "cost.f_safe is the task's"),
+        (["--set", "w_goal"], "expected SECTION.FIELD=VALUE"),
     ],
 )
 def test_eval_rejects_bad_arguments_in_one_line(tmp_path, capsys, args, expected):

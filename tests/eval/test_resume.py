@@ -111,3 +111,21 @@ def test_leftovers_of_dead_writers_go_and_live_writers_are_left_alone(tmp_path):
     finally:
         live.kill()
         live.wait()
+
+
+def test_planner_settings_are_applied_recorded_and_part_of_the_provenance(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _eval(out, "--set", "mppi.n_particles=12", "--set", "cost.w_u=2.5") == 0
+    rec = _record(out)
+    assert rec["provenance"]["overrides"] == {"cost.w_u": 2.5, "mppi.n_particles": 12}
+    assert _eval(out, "--set", "cost.w_u=2.5", "--set", "mppi.n_particles=12") == 0  # same
+    err = _error(capsys, lambda: _eval(out, "--set", "mppi.n_particles=12"))
+    assert "overrides {'cost.w_u': 2.5, 'mppi.n_particles': 12} -> {'mppi.n_particles': 12}" in err
+    # a record written before settings were recorded stands for the defaults
+    plain = tmp_path / "plain"
+    assert _eval(plain) == 0
+    path = plain / "episodes" / "tactic-k" / "2.json"
+    rec = _record(plain)
+    del rec["provenance"]["overrides"]
+    path.write_text(json.dumps(rec))
+    assert _eval(plain) == 0
