@@ -476,6 +476,56 @@ def modality_variance(latents: torch.Tensor, segments: dict[str, slice]) -> dict
     }
 
 
+def cost_influence(
+    scores: Sequence[dict[str, torch.Tensor]],
+    temperature: float,
+    normalize: bool = True,
+    fidelity: str = "full",
+) -> dict:
+    """Which cost term decides the planner's weighting, per recorded state.
+
+    For each term k of the planner's total cost J (the discounted per-step terms, the
+    terminal value and the cross-replan smoothing, which is what J holds beyond them), the
+    MPPI weights of the candidates with J and with ``J - J_k`` are compared by their
+    total-variation distance ``0.5 sum_j |w_j - w_j^(-k)|`` (0: the term changes nothing, 1:
+    it moves all the weight). The term with the largest distance "decides" that state.
+
+    Args:
+        scores: per state, ``"<fidelity>/<term>" -> (N,)`` (:attr:`PlanningState.scores`).
+        temperature, normalize: the planner's softmax (:func:`~tactic.planners.mppi.mppi_weights`).
+
+    Returns:
+        ``{term: {"tv": summarize(per-state TV), "decides": share of states}}`` and
+        ``"states"``; ``smooth`` is J minus the other terms (0 without smoothing).
+    """
+    from tactic.planners.mppi import mppi_weights
+
+    head = f"{fidelity}/"
+    tv: dict[str, list[float]] = {}
+    decides: dict[str, int] = {}
+    n = 0
+    for sc in scores:
+        if head + "total" not in sc:
+            continue
+        total = sc[head + "total"].double()
+        parts = {k[len(head):]: v.double() for k, v in sc.items()
+                 if k.startswith(head) and k != head + "total"}  # fmt: skip
+        parts["smooth"] = total - sum(parts.values())
+        w = mppi_weights(total, temperature, normalize)
+        dist = {}
+        for term, c in parts.items():
+            w_k = mppi_weights(total - c, temperature, normalize)
+            dist[term] = 0.5 * float((w - w_k).abs().sum())
+            tv.setdefault(term, []).append(dist[term])
+        top = max(dist, key=dist.get)
+        decides[top] = decides.get(top, 0) + 1
+        n += 1
+    out: dict = {"states": n}
+    for term, values in tv.items():
+        out[term] = {"tv": summarize(values), "decides": decides.get(term, 0) / max(n, 1)}
+    return out
+
+
 def bench_gates(
     controller: str = "tactic",
     task: str = "maze-v0",
@@ -493,7 +543,8 @@ def bench_gates(
         controller: a registered controller (a learned one for the latent gates; a kinematic
             one gives the ranking signal of its own costs only).
         seeds: the episodes' seeds; ``states`` are split evenly over them.
-        candidates: candidates per state replayed in the simulator (of the planner's N).
+        candidates: candidates per state replayed in the simulator (of the planner's N); 0
+            replays none (no ranking signal; the sensitivity, errors and influence remain).
         every: record every ``every``-th control step.
         controller_options: passed to :func:`~tactic.planners.controller.make_controller`
             (e.g. ``world_model=`` a checkpoint).
@@ -509,12 +560,14 @@ def bench_gates(
     per_seed = [states // len(seeds) + (i < states % len(seeds)) for i in range(len(seeds))]
     episodes, outcomes = [], []
     gen = torch.Generator().manual_seed(0)
-    bar = tqdm(total=2 * states, desc="states recorded + replayed", disable=not progress)
+    desc = "states recorded + replayed" if candidates else "states recorded"
+    bar = tqdm(total=(2 if candidates else 1) * states, desc=desc, disable=not progress)
     for seed, n in zip(seeds, per_seed, strict=True):
         ep = record_states(env, ctrl, seed, n, every, progress=lambda: bar.update())
         # replayed before the next reset: the goal and the layout are this episode's
-        outcomes += replay_outcomes(env, ep, candidates, gen, progress=lambda: bar.update())
-        bar.total -= n - len(ep.states)  # an episode that ended early recorded fewer
+        if candidates:
+            outcomes += replay_outcomes(env, ep, candidates, gen, progress=lambda: bar.update())
+        bar.total -= (n - len(ep.states)) * (2 if candidates else 1)  # an early end records fewer
         episodes.append(ep)
     bar.close()
     recorded = [s for ep in episodes for s in ep.states]
@@ -526,15 +579,19 @@ def bench_gates(
         "episodes_success": [ep.success for ep in episodes],
         "states": len(recorded),
         "candidates_per_state": mppi.cfg.n_particles,
-        "replayed_per_state": min(candidates, mppi.cfg.n_particles),
+        "replayed_per_state": min(candidates, mppi.cfg.n_particles),  # 0: no ranking
         "horizon": mppi.cfg.horizon,
         "every": every,
         "image_size": image_size,
-        "ranking": ranking_signal([s.scores for s in recorded], outcomes),
-        "outcome_spread": {
-            k: float(np.mean([o[k].std() for o in outcomes])) for k in ("goal_dist", "max_force")
-        },
+        "influence": cost_influence(
+            [s.scores for s in recorded], mppi.cfg.temperature, mppi.cfg.normalize_costs
+        ),
     }
+    if candidates:
+        res["ranking"] = ranking_signal([s.scores for s in recorded], outcomes)
+        res["outcome_spread"] = {
+            k: float(np.mean([o[k].std() for o in outcomes])) for k in ("goal_dist", "max_force")
+        }
     if is_latent(mppi.model):
         z = torch.stack([z for ep in episodes for z in ep.latents])  # (T, d_z)
         res["modality_variance"] = modality_variance(
@@ -545,7 +602,7 @@ def bench_gates(
         res["sensitivity"] = sensitivity(recorded, errors)
         for fid in ("full", "draft"):
             name = f"{fid}/goal"
-            if name in res["ranking"]:
+            if name in res.get("ranking", {}):
                 rho = res["ranking"][name]["goal_dist"]
                 res.setdefault("ranking_gate", {})[fid] = {
                     "c_goal_vs_goal_dist": rho["mean"],

@@ -19,6 +19,7 @@ from tactic.cli.options import (
     add_checkpoint_options,
     checkpoint_dir,
     checkpoint_kwargs,
+    nonnegative_int,
     positive_int,
 )
 
@@ -78,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     g.add_argument("--states", type=positive_int, default=200, help="planning states in all")
     g.add_argument(
-        "--candidates", type=positive_int, default=20, help="candidates replayed per state"
+        "--candidates",
+        type=nonnegative_int,
+        default=20,
+        help="candidates replayed per state (0: none; no ranking signal, the cost-term "
+        "influence and the model's sensitivity remain)",
     )
     g.add_argument("--every", type=positive_int, default=2, help="record every k-th step")
     g.add_argument("--image-size", type=positive_int, default=64)

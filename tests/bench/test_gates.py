@@ -163,3 +163,39 @@ def test_latent_segments_of_the_encoder_cover_the_latent():
     seg = latent_segments(enc)
     assert list(seg)[-1] == "proprio" and seg["proprio"].stop == enc.latent_dim
     assert sum(s.stop - s.start for s in seg.values()) == enc.latent_dim
+
+
+def test_cost_influence_names_the_term_that_moves_the_weights():
+    n = 50
+    ramp = torch.linspace(0, 1, n, dtype=torch.float64)
+    flat = torch.full((n,), 3.0, dtype=torch.float64)  # the same for every candidate
+    tiny = 1e-6 * torch.randn(n, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    sc = {"full/ee_pos": 10 * ramp, "full/goal": flat, "full/value": tiny}
+    sc["full/total"] = sc["full/ee_pos"] + sc["full/goal"] + sc["full/value"] + 0.5 * ramp.flip(0)
+    inf = gates.cost_influence([sc, sc], temperature=0.05)
+    assert inf["states"] == 2 and inf["ee_pos"]["decides"] == 1.0
+    assert inf["goal"]["tv"]["mean"] == pytest.approx(0.0, abs=1e-12)  # a constant changes nothing
+    assert inf["value"]["tv"]["mean"] < 1e-3
+    assert 0 < inf["smooth"]["tv"]["mean"] < inf["ee_pos"]["tv"]["mean"]  # J - the terms
+    # by hand: removing ee_pos leaves the flipped ramp, whose best candidate is the other end
+    from tactic.planners.mppi import mppi_weights
+
+    w = mppi_weights(sc["full/total"], 0.05)
+    w_k = mppi_weights(sc["full/total"] - sc["full/ee_pos"], 0.05)
+    assert inf["ee_pos"]["tv"]["mean"] == pytest.approx(0.5 * float((w - w_k).abs().sum()))
+
+
+def test_kinematic_gates_without_replay_report_the_influence(kinematic_episode):
+    _, ep = kinematic_episode
+    inf = gates.cost_influence([s.scores for s in ep.states], 0.05)
+    assert inf["states"] == len(ep.states) and "ee_pos" in inf
+    assert sum(v["decides"] for k, v in inf.items() if k != "states") == pytest.approx(1.0)
+
+
+def test_gates_with_no_replay_skip_the_ranking_only():
+    from tactic.planners.mppi import MPPIConfig
+
+    r = gates.bench_gates("tactic-k", task="maze-v0", seeds=(3,), states=2, candidates=0,
+                          every=3, progress=False, mppi=MPPIConfig(n_particles=12))  # fmt: skip
+    assert r["states"] == 2 and r["replayed_per_state"] == 0 and "ranking" not in r
+    assert r["influence"]["states"] == 2 and "ee_pos" in r["influence"]
