@@ -282,7 +282,7 @@ def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts, override
     from tactic.eval.rerun_log import RerunLogger
     from tactic.eval.runner import run_episode
     from tactic.planners.controller import make_controller
-    from tactic.planners.overrides import applicable, override_options
+    from tactic.planners.overrides import applicable, merged, override_options
 
     env_kwargs = {"max_steps": max_steps} if max_steps else {}
     logger = None
@@ -294,7 +294,7 @@ def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts, override
             task = env.task
             if logger is None:
                 logger = RerunLogger(path, env.robot, task.f_safe, task.f_min, task.control_dt)
-            options = override_options(applicable(r.controller, overrides))
+            options = override_options(applicable(r.controller, merged(task.planner, overrides)))
             ckpt = controller_checkpoints(r.controller, ckpts)
             ctrl = make_controller(r.controller, task=task, **ckpt, **options)
             run_episode(env, ctrl, seeds[0], on_step=logger.episode(r.label))

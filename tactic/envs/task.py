@@ -28,6 +28,9 @@ class TaskSpec:
         skin: the robot's taxel layout, so a controller loads the same skin as the task.
         checkpoints: the subfolder of a checkpoint directory with the learned models of this
             task (:func:`tactic.checkpoints.resolve_checkpoint`); None: the top level.
+        planner: planner settings tuned for this task on seeds that are not evaluation
+            seeds, then frozen (:mod:`tactic.planners.overrides`): every controller built for
+            the task starts from them; an explicit configuration or ``--set`` goes on top.
     """
 
     name: str
@@ -41,6 +44,8 @@ class TaskSpec:
     goal_keys: tuple = field(default_factory=tuple)
     skin: str | None = None  # taxel layout name (tactic.robots.SKIN_LAYOUTS); None: default
     checkpoints: str | None = None  # checkpoint subfolder of the task's learned models
+    # the task's tuned planner settings, ((section.field, value), ...) as --set takes them
+    planner: tuple = ()
 
     @property
     def control_hz(self) -> float:

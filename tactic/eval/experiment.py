@@ -93,7 +93,7 @@ def prepare_jobs(
     from tactic.envs import make
     from tactic.eval.provenance import checkpoint_files, episode_provenance, sha256_file
     from tactic.planners.controller import CONTROLLERS, make_controller
-    from tactic.planners.overrides import applicable, override_options
+    from tactic.planners.overrides import applicable, merged, override_options
 
     checkpoints = dict(checkpoints or {})
     env_kwargs = (("max_steps", max_steps),) if max_steps else ()
@@ -107,7 +107,8 @@ def prepare_jobs(
     for run in runs:
         spec = prepared.tasks[run.task]
         ckpts = controller_checkpoints(run.controller, checkpoints)
-        own = applicable(run.controller, tuple(overrides))
+        # the task's tuned settings with --set on top: what the controller is built with
+        own = applicable(run.controller, merged(spec.planner, tuple(overrides)))
         if run.controller not in built:
             try:  # fail fast on a missing checkpoint, before any worker starts
                 make_controller(run.controller, task=spec, **ckpts, **override_options(own))

@@ -273,6 +273,12 @@ def make_controller(name: str, /, **options: Any) -> Controller:
         KeyError: for an unknown name, listing the registered ones.
         TypeError: for an option the variant does not accept, naming those it does.
     """
+    task = options.get("task")
+    if task is not None and getattr(task, "planner", ()):  # the task's tuned settings
+        from tactic.planners.overrides import applicable, override_options
+
+        for section, cfg in override_options(applicable(name, task.planner)).items():
+            options.setdefault(section, cfg)  # an explicit configuration replaces them
     return CONTROLLERS.make(name, **options)
 
 

@@ -8,6 +8,10 @@ nested fields by dots (``mppi.shaping.sigma_null``). Values are parsed by the fi
 are not settings of the planner: they come from the task (``make(task, f_safe=...)``) and
 setting them here is an error, so a run cannot silently use other limits than its metrics.
 
+A task's tuned settings (``TaskSpec.planner``, the same pairs) are where every controller
+built for it starts (:func:`~tactic.planners.controller.make_controller`); ``--set`` goes on
+top (:func:`merged`) and an episode's provenance records the settings in effect.
+
 Overrides travel as a sorted tuple of ``("section.field", value)`` pairs (hashable, JSON-ready:
 an episode's provenance records them) and become ``make_controller`` keywords with
 :func:`override_options`.
@@ -143,6 +147,11 @@ def override_options(overrides: Overrides) -> dict[str, Any]:
         section, *path = key.split(".")
         opts[section] = _replace(opts.get(section) or known[section](), path, value)
     return opts
+
+
+def merged(base: Overrides, top: Overrides) -> Overrides:
+    """``base`` with ``top``'s fields set on it (a task's tuned settings, then ``--set``)."""
+    return tuple(sorted({**dict(base), **dict(top)}.items()))
 
 
 def applicable(controller: str, overrides: Overrides) -> Overrides:

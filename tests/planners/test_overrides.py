@@ -44,3 +44,24 @@ def test_bad_settings_are_refused_with_a_reason(item, message):
         parse_overrides([item])
     with pytest.raises(ValueError, match="set twice"):
         parse_overrides(["mppi.horizon=4", "mppi.horizon=5"])
+
+
+def test_a_tasks_tuned_settings_are_the_start_and_explicit_ones_go_on_top():
+    import dataclasses
+
+    from tactic.envs.task import TaskSpec
+    from tactic.planners.controller import MAZE_GOAL_KEYS
+    from tactic.planners.mppi import MPPIConfig
+    from tactic.planners.overrides import merged
+
+    tuned = parse_overrides(["mppi.n_particles=24", "mppi.horizon=6", "hybrid.w_goal=2"])
+    task = TaskSpec("maze", "kinova3", 7, 22, goal_keys=MAZE_GOAL_KEYS, planner=tuned)
+    ctrl = make_controller("tactic-k", task=task, self_collision=False)
+    assert (ctrl.mppi.cfg.n_particles, ctrl.mppi.cfg.horizon) == (24, 6)
+    # the task's control period still reaches the planner beside its tuned settings
+    fast = dataclasses.replace(task, control_dt=0.05)
+    assert make_controller("tactic-k", task=fast, self_collision=False).mppi.cfg.dt == 0.05
+    ctrl = make_controller("tactic-k", task=task, self_collision=False, mppi=MPPIConfig())
+    assert ctrl.mppi.cfg.n_particles == 100  # an explicit configuration replaces them
+    top = merged(tuned, parse_overrides(["mppi.n_particles=8"]))
+    assert dict(top) == {"hybrid.w_goal": 2.0, "mppi.horizon": 6, "mppi.n_particles": 8}
