@@ -59,7 +59,6 @@ Examples:
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
@@ -98,9 +97,13 @@ from torchrl.objectives.utils import ValueEstimators
 from torchrl.trainers.algorithms import DreamerV3Optimizer
 
 from tactic import keys
-from tactic.baselines.offline import ObservationLayout, OfflineObservationEncoder, load_for_task
+from tactic.baselines.offline import (
+    ObservationLayout,
+    OfflineCheckpointMixin,
+    OfflineObservationEncoder,
+    load_for_task,
+)
 from tactic.envs.task import TaskSpec
-from tactic.models.world_model import CHECKPOINT_FORMAT, check_checkpoint, load_checked
 from tactic.planners.controller import CONTROLLERS
 
 log = logging.getLogger(__name__)
@@ -114,12 +117,12 @@ IMG, IMG_RECO = "obs_image", "reco_image"  # (..., 5, H, W) image targets / pred
 CONT_LOGIT, CONT_PROB = "continue_pred", "continuation"  # (..., 1)
 
 # hyper-parameters that do not change the module structure (may differ on load)
-_NON_ARCH = {
+_NON_ARCH = frozenset({
     "qd_std", "horizon", "imag_horizon", "lam", "return_horizon", "entropy_coef",
     "free_nats", "rep_coef", "dyn_coef", "reco_coef", "reward_coef", "cont_coef",
     "repval_coef", "slowreg", "slow_tau", "lr", "agc", "warmup_steps", "reward_config",
     "shift", "min_std", "max_std", "unimix",
-}  # fmt: skip
+})  # fmt: skip
 
 
 class BoundedNormalHead(nn.Module):
@@ -164,7 +167,7 @@ class _Sigmoid(nn.Module):
         return torch.sigmoid(x)
 
 
-class DreamerV3(pl.LightningModule):
+class DreamerV3(OfflineCheckpointMixin, pl.LightningModule):
     """Offline DreamerV3 with our observation encoder in front of its RSSM.
 
     One optimiser step per batch on the sum of DreamerV3Loss's terms (world model, actor,
@@ -191,6 +194,8 @@ class DreamerV3(pl.LightningModule):
         lr, agc, warmup_steps: DreamerV3Optimizer.
         reward_config: the reward weights the data was relabelled with (a record only).
     """
+
+    NON_ARCH = _NON_ARCH  # hyper-parameters that may differ on load
 
     def __init__(
         self,
@@ -458,27 +463,6 @@ class DreamerV3(pl.LightningModule):
     def validation_step(self, batch: TensorDictBase, batch_idx: int) -> None:
         total, out = self.losses(batch)
         self._log("val", total, out, batch.batch_size[0], prog_bar=True)
-
-    def on_fit_start(self) -> None:
-        dm = getattr(self.trainer, "datamodule", None)
-        if self.hparams.reward_config is None and hasattr(dm, "reward_config"):
-            self.hparams["reward_config"] = dm.reward_config  # recorded in the checkpoint
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["tactic"] = {"model": type(self).__name__, "format": CHECKPOINT_FORMAT}
-
-    def on_load_checkpoint(self, checkpoint: dict) -> None:
-        check_checkpoint(checkpoint, type(self).__name__, self.hparams, _NON_ARCH)
-
-    @classmethod
-    def load(cls, path: str | Path, map_location: Any = "cpu", **overrides: Any) -> DreamerV3:
-        """Load a checkpoint (weights only, no code runs) in eval mode.
-
-        Raises:
-            FileNotFoundError, IsADirectoryError, ValueError: the file is missing, a
-                directory, empty or unreadable, or holds another model or configuration.
-        """
-        return load_checked(cls, path, map_location, _NON_ARCH, **overrides)
 
     def controller(self, seed: int = 0) -> DreamerV3Controller:
         """The closed-loop :class:`DreamerV3Controller` of this model."""

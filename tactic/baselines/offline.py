@@ -39,6 +39,7 @@ import logging
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -375,6 +376,45 @@ class OfflineObservationEncoder(nn.Module):
         ]
         return torch.cat(parts, dim=-1).reshape(*bs, -1)
 
+
+
+class OfflineCheckpointMixin:
+    """Checkpoint handling shared by the offline baselines' LightningModules.
+
+    The reward relabelling of the DataModule is recorded in the hyper-parameters when
+    training starts; checkpoints carry the model's name and format and are checked on load
+    (architecture fields against ``NON_ARCH``, the fields that may differ); :meth:`load`
+    reads weights only, in eval mode. A subclass sets ``NON_ARCH``.
+    """
+
+    NON_ARCH: frozenset[str] = frozenset()
+
+    def on_fit_start(self) -> None:
+        dm = getattr(self.trainer, "datamodule", None)
+        if self.hparams.reward_config is None and hasattr(dm, "reward_config"):
+            self.hparams["reward_config"] = dm.reward_config  # recorded in the checkpoint
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        from tactic.models.world_model import CHECKPOINT_FORMAT
+
+        checkpoint["tactic"] = {"model": type(self).__name__, "format": CHECKPOINT_FORMAT}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        from tactic.models.world_model import check_checkpoint
+
+        check_checkpoint(checkpoint, type(self).__name__, self.hparams, self.NON_ARCH)
+
+    @classmethod
+    def load(cls, path: str | Path, map_location: Any = "cpu", **overrides: Any):
+        """Load a checkpoint (weights only, no code runs) in eval mode.
+
+        Raises:
+            FileNotFoundError, IsADirectoryError, ValueError: the file is missing, a
+                directory, empty or unreadable, or holds another model or configuration.
+        """
+        from tactic.models.world_model import load_checked
+
+        return load_checked(cls, path, map_location, cls.NON_ARCH, **overrides)
 
 def dataset_layout(root: str | Path) -> ObservationLayout:
     """The :class:`ObservationLayout` of a dataset's rows (sizes from its metadata)."""

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
@@ -53,9 +52,13 @@ from torchrl.modules.models.tdmpc2 import _TdMpc2PolicyPrior
 from torchrl.objectives import TdMpc2Loss
 
 from tactic import keys
-from tactic.baselines.offline import ObservationLayout, OfflineObservationEncoder, load_for_task
+from tactic.baselines.offline import (
+    ObservationLayout,
+    OfflineCheckpointMixin,
+    OfflineObservationEncoder,
+    load_for_task,
+)
 from tactic.envs.task import TaskSpec
-from tactic.models.world_model import CHECKPOINT_FORMAT, check_checkpoint, load_checked
 from tactic.planners.controller import CONTROLLERS
 
 log = logging.getLogger(__name__)
@@ -67,12 +70,12 @@ REWARD_LOGITS = "reward_logits"  # (..., num_bins)
 POLICY_OUT = ["action", "pi_mean", "pi_log_std", "pi_entropy", "pi_scaled_entropy"]
 
 # hyper-parameters that do not change the module structure (may differ on load)
-_NON_ARCH = {
+_NON_ARCH = frozenset({
     "qd_std", "discount", "rho", "consistency_coef", "reward_coef", "value_coef",
     "entropy_coef", "lr", "enc_lr_scale", "grad_clip_norm", "tau", "reward_config",
     "iterations", "num_samples", "num_elites", "num_pi_trajs", "min_std", "max_std",
     "temperature", "shift",
-}  # fmt: skip
+})  # fmt: skip
 
 
 def tdmpc2_mlp(
@@ -110,7 +113,7 @@ class _Concat(nn.Module):
         return self.net(torch.cat(xs, dim=-1))
 
 
-class TDMPC2(pl.LightningModule):
+class TDMPC2(OfflineCheckpointMixin, pl.LightningModule):
     """Offline TD-MPC2 with our observation encoder in front of its SimNorm latent.
 
     Trained with manual optimisation, one step per batch as in the reference: the model
@@ -132,6 +135,8 @@ class TDMPC2(pl.LightningModule):
             the planner (TD-MPC2's MPPI).
         reward_config: the reward weights the data was relabelled with (a record only).
     """
+
+    NON_ARCH = _NON_ARCH  # hyper-parameters that may differ on load
 
     def __init__(
         self,
@@ -329,27 +334,6 @@ class TDMPC2(pl.LightningModule):
             },
             prog_bar=True, batch_size=bsz,
         )  # fmt: skip
-
-    def on_fit_start(self) -> None:
-        dm = getattr(self.trainer, "datamodule", None)
-        if self.hparams.reward_config is None and hasattr(dm, "reward_config"):
-            self.hparams["reward_config"] = dm.reward_config  # recorded in the checkpoint
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["tactic"] = {"model": type(self).__name__, "format": CHECKPOINT_FORMAT}
-
-    def on_load_checkpoint(self, checkpoint: dict) -> None:
-        check_checkpoint(checkpoint, type(self).__name__, self.hparams, _NON_ARCH)
-
-    @classmethod
-    def load(cls, path: str | Path, map_location: Any = "cpu", **overrides: Any) -> TDMPC2:
-        """Load a checkpoint (weights only, no code runs) in eval mode.
-
-        Raises:
-            FileNotFoundError, IsADirectoryError, ValueError: the file is missing, a
-                directory, empty or unreadable, or holds another model or configuration.
-        """
-        return load_checked(cls, path, map_location, _NON_ARCH, **overrides)
 
     # ------------------------------------------------------------------ planning
     def planner(self, **overrides: Any) -> TdMpc2Planner:

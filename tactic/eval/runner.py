@@ -256,7 +256,6 @@ _LOADED: dict[tuple, tuple] = {}
 def _loaded(job: EpisodeJob):
     from tactic.envs import make
     from tactic.planners.controller import CONTROLLERS, make_controller
-
     from tactic.planners.overrides import override_options
 
     key = (job.task, job.controller, job.env_kwargs, job.checkpoints, job.overrides)

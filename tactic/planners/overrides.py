@@ -25,7 +25,7 @@ Examples:
     >>> parse_overrides(["mppi.dt=0.01"])
     Traceback (most recent call last):
     ...
-    ValueError: mppi.dt is the task's (its control period, F_safe and f_min reach the planner from the task); set it on the task instead
+    ValueError: mppi.dt is the task's: set it on the task (make(name, ...))
 """
 
 from __future__ import annotations
@@ -119,10 +119,7 @@ def parse_overrides(items: Iterable[str]) -> Overrides:
         if not path:
             raise ValueError(f"--set {item!r}: name a field, e.g. {section}.<field>=VALUE")
         if key in TASK_OWNED:
-            raise ValueError(
-                f"{key} is the task's (its control period, F_safe and f_min reach the planner "
-                f"from the task); set it on the task instead"
-            )
+            raise ValueError(f"{key} is the task's: set it on the task (make(name, ...))")
         if key in VARIANT_OWNED:
             raise ValueError(f"{key} is fixed by the controller variant: choose the variant")
         if key in out:
