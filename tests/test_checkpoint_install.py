@@ -26,8 +26,10 @@ def test_package_dir_holds_every_shipped_file():
     """tactic/shipped (the package data) is the checkout's checkpoints/, every role in it."""
     pkg = Path(checkpoints.__file__).resolve().parent / PACKAGE_DIR
     assert pkg.is_dir()
-    for role, name in SHIPPED.items():
-        assert (pkg / name).is_file() or role in NOT_SHIPPED, role
+    groups = [d for d in pkg.iterdir() if d.is_dir()]  # task subfolders (maze/)
+    for role, name in SHIPPED.items():  # at the top level (maze-v0) or for a task
+        found = (pkg / name).is_file() or any((g / name).is_file() for g in groups)
+        assert found or role in NOT_SHIPPED, role
     assert pkg.resolve() == (ROOT / "checkpoints").resolve()
     # listed once, not again as the checkout's folder
     resolved = [d.resolve() for d in checkpoint_dirs()]
