@@ -1,4 +1,4 @@
-"""Generate ``tactic/robots/data/kinova3_taxels.json``, the Gen3 skin layout.
+"""Generate the skin layouts in ``tactic/robots/data/``: the Gen3's and the Panda's.
 
 Each of the paper's four sensor mounts (upper arm = half-arm 2, forearm, spherical wrist 1
 and 2) carries a ring of 50.8 mm x 50.8 mm pads around the link's long axis, in two staggered
@@ -8,10 +8,11 @@ are placed exactly on that hull: a ray from the centre of the hull's cross-secti
 band, at the pad's angle about the link axis, exits the hull at the pad centre, and the
 hull face there gives the outward normal.
 
-Layouts (``--layout``, default ``kinova-22``):
+Layouts (``--robot``, default ``kinova3``, and ``--layout``, default ``kinova-22``):
 
-- ``kinova-22`` -> ``kinova3_taxels.json``: the hardware skin above.
-- ``sim`` -> ``kinova3_sim_taxels.json``: the default simulated skin. The same 50.8 mm pads
+- ``kinova-22`` -> ``kinova3_taxels.json``: the hardware skin above (Gen3 only).
+- ``sim`` -> ``kinova3_sim_taxels.json`` (``--robot panda``: ``panda_sim_taxels.json``, the
+  Panda's links 1 to 7): the default simulated skin. The same 50.8 mm pads
   tile the collision hull of every moving link, the bracelet (the hand) included. Each hull
   is sampled densely (area-uniform points every ``SIM_SPACING`` on average); candidate pads
   sit on sample points, flat on the hull face there, and a greedy set cover adds, per link,
@@ -19,10 +20,11 @@ Layouts (``--layout``, default ``kinova-22``):
   area is under some pad or a pad would add less than ``SIM_MIN_GAIN`` of it. "Under a pad"
   is the skin's attribution rule (``tactic.envs.skin``) with no tangential tolerance: inside
   the pad's square and within the depth band around its plane. The file records these
-  parameters and the coverage reached per link (and the hardware layout's, on the same
-  samples).
+  parameters and the coverage reached per link (and, for the Gen3, the hardware layout's,
+  on the same samples).
 
-Run:  python scripts/make_taxel_layout.py [--layout kinova-22|sim] [--out FILE]
+Run:  python scripts/make_taxel_layout.py [--robot kinova3|panda] [--layout kinova-22|sim]
+      [--out FILE]
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from tactic.envs.skin import SkinConfig
-from tactic.robots.assets import DATA_DIR, kinova3_xml_path
+from tactic.robots.assets import DATA_DIR, kinova3_xml_path, panda_xml_path
 
 PAD = 0.0508  # m, FlexiForce A502 sensing area side
 
@@ -150,6 +152,18 @@ SIM_LINKS = [
     ("bracelet", "Bracelet_Link", (0, 0, -1)),
 ]
 
+# the Panda's moving links (robosuite's model, no gripper): link 7 carries the flange. The
+# axes point from the joint toward the next one (or along the hull's longest extent).
+PANDA_SIM_LINKS = [
+    ("link1", "link1", (0, 0, -1)),
+    ("link2", "link2", (0, -1, 0)),
+    ("link3", "link3", (0, 0, -1)),
+    ("link4", "link4", (0, 1, 0)),
+    ("link5", "link5", (0, 0, -1)),
+    ("link6", "link6", (1, 0, 0)),
+    ("link7", "link7", (0, 0, 1)),
+]
+
 
 def surface_samples(hull: ConvexHull, spacing: float, rng: np.random.Generator):
     """Area-uniform points on the hull surface (S, 3) and their outward face normals (S, 3)."""
@@ -211,14 +225,22 @@ def greedy_cover(cover: np.ndarray, target: float, min_gain: float) -> tuple[lis
     return chosen, float(covered.mean())
 
 
-def sim_layout(model: mujoco.MjModel, hardware: dict) -> dict:
-    """The simulated full-coverage layout (``sim``) as the JSON document."""
+def sim_layout(
+    model: mujoco.MjModel,
+    hardware: dict | None,
+    links: list = SIM_LINKS,
+    robot: str = "kinova3",
+) -> dict:
+    """The simulated full-coverage layout (``sim``) of ``links`` as the JSON document.
+
+    ``hardware`` (the Gen3's ``kinova-22`` document, or None) is measured on the same samples.
+    """
     cfg = SkinConfig()
     half = PAD / 2
     rng = np.random.default_rng(SIM_SEED)
     taxels, coverage = [], {}
-    hw = hardware["taxels"]
-    for group, link, axis in SIM_LINKS:
+    hw = hardware["taxels"] if hardware is not None else []
+    for group, link, axis in links:
         hull = link_hull(model, model.body(link).id)
         axis_l = np.asarray(axis, float)
         ref = np.roll(axis_l, 1)  # a unit vector normal to the (coordinate) axis
@@ -246,8 +268,9 @@ def sim_layout(model: mujoco.MjModel, hardware: dict) -> dict:
             "pads": len(chosen),
             "hull_area_m2": round(float(hull.area), 5),
             "covered": round(share, 4),
-            "covered_by_kinova_22": round(hw_share, 4),
         }
+        if hardware is not None:
+            coverage[link]["covered_by_kinova_22"] = round(hw_share, 4)
         # order pads along the link axis, then by angle about it
         sel = cand[chosen]
         s_ax = points[sel] @ axis_l
@@ -269,12 +292,21 @@ def sim_layout(model: mujoco.MjModel, hardware: dict) -> dict:
                 }
             )
     area = sum(v["hull_area_m2"] for v in coverage.values())
+    who = {
+        "kinova3": "Simulated Gen3 tactile skin: the hardware's 50.8 mm x 50.8 mm normal-force "
+        "pads tiling the collision hull of every moving link (shoulder to bracelet), ordered ",
+        "panda": "Simulated Panda tactile skin: the Gen3 hardware's 50.8 mm x 50.8 mm "
+        "normal-force pads tiling the collision hull of every moving link (link1 to link7, "
+        "the flange included; the model has no gripper), ordered ",
+    }[robot]
+    script = "scripts/make_taxel_layout.py --layout sim"
+    if robot != "kinova3":
+        script = f"scripts/make_taxel_layout.py --robot {robot} --layout sim"
     return {
-        "robot": "kinova3",
+        "robot": robot,
         "name": "sim",
-        "description": (
-            "Simulated Gen3 tactile skin: the hardware's 50.8 mm x 50.8 mm normal-force pads "
-            "tiling the collision hull of every moving link (shoulder to bracelet), ordered "
+        "description": who
+        + (
             "from the base to the hand, inside a link by position along the link axis (`s`, "
             "m, binned by the pad size) then angle of the normal about it (`angle`, rad). "
             "Positions (pad centres on the collision hull) and outward unit normals (the hull "
@@ -285,7 +317,7 @@ def sim_layout(model: mujoco.MjModel, hardware: dict) -> dict:
             "the nearest covering pad, so no force is counted twice."
         ),
         "generator": {
-            "script": "scripts/make_taxel_layout.py --layout sim",
+            "script": script,
             "sample_spacing_m": SIM_SPACING,
             "candidate_every": SIM_CANDIDATE_EVERY,
             "coverage_target": SIM_COVERAGE,
@@ -301,19 +333,32 @@ def sim_layout(model: mujoco.MjModel, hardware: dict) -> dict:
     }
 
 
-LAYOUT_FILES = {"kinova-22": "kinova3_taxels.json", "sim": "kinova3_sim_taxels.json"}
+LAYOUT_FILES = {
+    "kinova3": {"kinova-22": "kinova3_taxels.json", "sim": "kinova3_sim_taxels.json"},
+    "panda": {"sim": "panda_sim_taxels.json"},
+}
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--layout", choices=sorted(LAYOUT_FILES), default="kinova-22")
+    parser.add_argument("--robot", choices=sorted(LAYOUT_FILES), default="kinova3")
+    parser.add_argument("--layout", choices=["kinova-22", "sim"], default=None,
+                        help="default: kinova-22 for the Gen3, sim for the Panda")  # fmt: skip
     parser.add_argument("--out", help="output file (default: the layout's file in DATA_DIR)")
     args = parser.parse_args(argv)
-    model = mujoco.MjModel.from_xml_path(str(kinova3_xml_path()))
-    layout = hardware_layout(model)
-    if args.layout == "sim":
-        layout = sim_layout(model, layout)
-    out = Path(args.out) if args.out else DATA_DIR / LAYOUT_FILES[args.layout]
+    files = LAYOUT_FILES[args.robot]
+    layout_name = args.layout or next(iter(files))
+    if layout_name not in files:
+        parser.error(f"robot {args.robot} has the layouts {sorted(files)}, not {layout_name!r}")
+    if args.robot == "kinova3":
+        model = mujoco.MjModel.from_xml_path(str(kinova3_xml_path()))
+        layout = hardware_layout(model)
+        if layout_name == "sim":
+            layout = sim_layout(model, layout)
+    else:
+        model = mujoco.MjModel.from_xml_path(str(panda_xml_path()))
+        layout = sim_layout(model, None, PANDA_SIM_LINKS, robot=args.robot)
+    out = Path(args.out) if args.out else DATA_DIR / files[layout_name]
     out.write_text(json.dumps(layout, indent=1) + "\n")
     print(f"wrote {len(layout['taxels'])} taxels to {out}")
 

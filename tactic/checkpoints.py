@@ -41,6 +41,7 @@ SHIPPED = {
     "draft": "draft_cpu.ckpt",
     "value": "value_iql.ckpt",
     "self_collision_kinova3": "self_collision_kinova3.pt",
+    "self_collision_panda": "self_collision_panda.pt",
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
     "diffusion_policy": "diffusion_policy_maze.ckpt",
