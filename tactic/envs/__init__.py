@@ -10,6 +10,7 @@ from torchrl.envs import EnvBase
 
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
 from tactic.envs.maze import MazeConfig, MazeEnv, make_maze  # registers "maze", "maze-dynamic"
+from tactic.envs.reach import ReachConfig, ReachEnv, make_reach  # registers "reach"
 from tactic.envs.task import TaskSpec
 
 
@@ -23,4 +24,16 @@ def make(name: str, /, **kwargs) -> EnvBase:
     return ENVS.make(name, **kwargs)
 
 
-__all__ = ["ENVS", "ArmConfig", "ArmEnv", "MazeConfig", "MazeEnv", "TaskSpec", "make", "make_maze"]
+__all__ = [
+    "ENVS",
+    "ArmConfig",
+    "ArmEnv",
+    "MazeConfig",
+    "MazeEnv",
+    "ReachConfig",
+    "ReachEnv",
+    "TaskSpec",
+    "make",
+    "make_maze",
+    "make_reach",
+]

@@ -26,6 +26,9 @@ hook                        what the task supplies
 ``evaluate()``              ``(success, goal distance m)`` of the current state
 ``reward(td)``              the step's reward (default: minus the goal distance)
 ``place_at_goal()``         put the scene in its goal state (for :meth:`goal_observation`)
+``goal_marker()``           where pictures draw the goal (default: ``keys.GOAL_POS``)
+``planning_scene()``        the props as the data collection's RRT checks them
+                            (default: where they stand, all rigid)
 ==========================  ===========================================================
 
 Adding a task is a new module + one registration: subclass :class:`ArmEnv` (and
@@ -68,6 +71,24 @@ from tactic.registry import Registry
 from tactic.robots import DEFAULT_ROBOT, Robot, load_robot
 
 ENVS: Registry[EnvBase] = Registry("task")  # task name -> environment builder
+
+
+@dataclass
+class PlanningScene:
+    """The props as the data collection's collision checks see them (:mod:`tactic.data.rrt`).
+
+    Attributes:
+        mocap_pos: (nmocap, 3) m, and ``mocap_quat`` (nmocap, 4): where the mocap props stand.
+        compliant_geoms: geom ids of props hinged at the floor with a torsional spring, which
+            the planner's ``"contact"`` mode may push into within a force bound; contact
+            with any other prop is a collision.
+        hinge_stiffness: N m / rad, the spring of those props (force ``kappa delta / h^2``).
+    """
+
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+    compliant_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    hinge_stiffness: float = 0.0
 
 
 @dataclass
@@ -205,6 +226,22 @@ class ArmEnv(EnvBase):
     def place_at_goal(self) -> None:
         """Put the scene in its goal state: props at rest, the arm at a goal configuration."""
         raise NotImplementedError(f"task {self.task_name!r} has no goal configuration")
+
+    def goal_marker(self) -> tuple[np.ndarray, float] | None:
+        """Where pictures draw the goal: position (3,) m and radius m (the success radius).
+
+        The default is the goal's end-effector position with ``cfg.success_pos`` (0.03 m if
+        the config has none); None for a task without ``keys.GOAL_POS``.
+        """
+        goal = self.goal_entries()
+        if keys.GOAL_POS not in goal:
+            return None
+        pos = np.asarray(goal[keys.GOAL_POS], dtype=np.float64)
+        return pos, float(getattr(self.cfg, "success_pos", 0.03))
+
+    def planning_scene(self) -> PlanningScene:
+        """The props for the data collection's collision checks: as they stand now, rigid."""
+        return PlanningScene(self.data.mocap_pos.copy(), self.data.mocap_quat.copy())
 
     # ------------------------------------------------------------------ the task record
     @property
@@ -455,4 +492,4 @@ def _under_goal(entries: dict) -> dict:
     return out
 
 
-__all__ = ["ENVS", "ArmConfig", "ArmEnv"]
+__all__ = ["ENVS", "ArmConfig", "ArmEnv", "PlanningScene"]

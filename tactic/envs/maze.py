@@ -50,7 +50,7 @@ import torch
 from torchrl.data import Unbounded
 
 from tactic import keys
-from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PlanningScene
 from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
 from tactic.geometry import mat_to_quat, rotation_angle
 from tactic.robots import Robot
@@ -467,6 +467,15 @@ class MazeEnv(ArmEnv):
     def place_at_goal(self) -> None:
         self.place_poles(self.pole_home)
         self.set_arm(self.goal_q)
+
+    def planning_scene(self) -> PlanningScene:
+        """The layout's poles upright at their bases (also in the dynamic variant), each a
+        compliant prop with the scene's nominal hinge stiffness."""
+        scene = super().planning_scene()
+        scene.mocap_pos[self.ix.pole_mocap] = self.layout["poles"]
+        scene.compliant_geoms = self.ix.pole_geoms.copy()
+        scene.hinge_stiffness = float(self.cfg.scene.pole_stiffness)
+        return scene
 
     # ------------------------------------------------------------------ diagnostics
     def straight_line_collides(self, n_points: int = 60) -> bool:

@@ -4,8 +4,11 @@
 (the world frame; x forward, z up):
 
 - the robot's own MJCF at the origin (for the Gen3, robosuite's Kinova3 model with its
-  collision hulls), with the robot description's joint armature and gravity compensation
-  (:class:`~tactic.robots.Robot` ``armature`` and ``gravcomp``);
+  collision hulls; for the Panda, robosuite's Panda arm), with the robot description's joint
+  armature and gravity compensation (:class:`~tactic.robots.Robot` ``armature`` and
+  ``gravcomp``); the arm's geoms get ``conaffinity=0``, so links never collide with each
+  other in simulation (the planner's learned self-collision term stands for that), as
+  robosuite's Kinova3 file already has it;
 - one visual box site per taxel pad (group 3, hidden from the observation camera);
 - a floor plane (it collides with the arm only: ``contype=0``), one directional light
   without shadows and the overhead camera ``overhead``.
@@ -90,6 +93,8 @@ def build_arm_spec(robot: Robot, cfg: SceneConfig) -> mujoco.MjSpec:
     spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
     for j, name in enumerate(robot.joint_names):
         spec.joint(name).armature = robot.armature[j]
+    for geom in spec.geoms:  # only the robot's so far: its links never touch each other
+        geom.conaffinity = 0
     if robot.gravcomp:
         for body in spec.bodies:
             if body.name:  # every named body of the robot file belongs to the arm

@@ -143,11 +143,11 @@ class ThirdPersonView:
 
     def _draw_goal(self, scene: mujoco.MjvScene) -> None:
         """The goal position (a sphere of the success radius) and its orientation's axes."""
-        goal = dict(self.env.goal_entries())
-        if keys.GOAL_POS not in goal:
+        marker = self.env.goal_marker()
+        if marker is None:
             return
-        p = np.asarray(goal[keys.GOAL_POS], dtype=np.float64)
-        r = float(getattr(self.env.cfg, "success_pos", 0.03))
+        p, r = marker
+        goal = dict(self.env.goal_entries())
         _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [r, r, r], p, np.eye(3), GOAL_RGBA)
         if keys.GOAL_QUAT not in goal:
             return
