@@ -1,20 +1,22 @@
 """RRT-Connect in joint space against MuJoCo collision checking, with bounded contact.
 
 Feasible start/goal pairs for data collection (paper, "Data and Training Protocol") come from
-this planner. It checks configurations on a private copy of a Maze environment's model and
-data (the environment's own simulator state is never touched), with the current layout's
-poles standing upright.
+this planner. It checks configurations on a private copy of an arm environment's model and
+data (the environment's own simulator state is never touched), with the props where the
+task's :meth:`~tactic.envs.arm.ArmEnv.planning_scene` puts them (the Maze: the current
+layout's poles standing upright; Reach: the blocks where they stand).
 
 Two validity modes (:class:`RRTConfig` ``mode``):
 
-- ``"free"``: no contact at all. Any arm-pole, arm-floor or arm-arm (self) penetration makes a
+- ``"free"``: no contact at all. Any arm-prop, arm-floor or arm-arm (self) penetration makes a
   configuration invalid.
-- ``"contact"``: whole-arm contact with the poles is permitted within a force bound. A Maze
-  pole is hinged at the floor with a torsional spring of stiffness ``kappa`` (N m/rad); pushed
-  at height ``h`` by ``delta`` metres it exerts about ``F = kappa * delta / h**2`` Newtons.
-  A pole contact is accepted while ``F <= f_bound`` and ``delta <= pen_max`` (deeper
-  overlaps would mean the link has passed through the pole rather than bent it). The floor
-  and self-collisions stay forbidden.
+- ``"contact"``: whole-arm contact with the task's compliant props (the Maze's poles) is
+  permitted within a force bound. A Maze pole is hinged at the floor with a torsional spring
+  of stiffness ``kappa`` (N m/rad); pushed at height ``h`` by ``delta`` metres it exerts
+  about ``F = kappa * delta / h**2`` Newtons. A pole contact is accepted while
+  ``F <= f_bound`` and ``delta <= pen_max`` (deeper overlaps would mean the link has passed
+  through the pole rather than bent it). The floor, self-collisions and rigid props (Reach's
+  blocks) stay forbidden, so on a task without compliant props both modes are the same.
 
 The static penetration of an upright pole is only a proxy for the force the compliant pole
 exerts when the arm actually bends it, which is why the data collection tracks the resulting
@@ -92,10 +94,11 @@ class PlanResult:
 
 
 class CollisionChecker:
-    """Validity of arm configurations on a private copy of a Maze env's model and data.
+    """Validity of arm configurations on a private copy of an arm env's model and data.
 
     Args:
-        env: a reset :class:`~tactic.envs.maze.MazeEnv` (its layout's poles are used, upright).
+        env: a reset :class:`~tactic.envs.arm.ArmEnv` (its props as its ``planning_scene``
+            places them; a Maze's poles upright).
         cfg: validity mode and bounds.
     """
 
@@ -114,12 +117,15 @@ class CollisionChecker:
         m.body_conaffinity[robot_bodies] |= 4
         self.model, self.data = m, mujoco.MjData(m)
         self.qpos_adr = np.asarray(ix.robot_qpos)
-        self.data.mocap_pos[ix.pole_mocap] = env.layout["poles"]
+        scene = env.planning_scene()
+        self.data.mocap_pos[:] = scene.mocap_pos
+        self.data.mocap_quat[:] = scene.mocap_quat
         self._is_robot = np.zeros(m.nbody, bool)
         self._is_robot[robot_bodies] = True
+        # "pole": a compliant prop ("contact" mode may push into it within the force bound)
         self._is_pole = np.zeros(m.ngeom, bool)
-        self._is_pole[np.asarray(ix.pole_geoms)] = True
-        self.kappa = float(env.cfg.scene.pole_stiffness)
+        self._is_pole[np.asarray(scene.compliant_geoms, dtype=np.int64)] = True
+        self.kappa = float(scene.hinge_stiffness)
         # arm-arm body pairs overlapping at the zero configuration are part of the model's
         # hull design (e.g. base and shoulder), not self-collisions
         self._self_ok: set[tuple[int, int]] = set()
@@ -364,7 +370,11 @@ def repair(
 
 
 def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
-    """Plan from the current layout's ``q_start`` to its goal in a reset Maze env.
+    """Plan from the current layout's ``q_start`` to its goal in a reset arm env.
+
+    The env is a task with an end-effector goal: ``env.layout`` holds ``q_start`` and
+    ``q_goal`` (n_dof,) rad, and ``env.goal_pos`` (3,) m and ``env.goal_rot`` (3, 3) are the
+    target pose (the Maze, Reach).
 
     Endpoints are repaired first (:func:`repair`): the goal is a task-space pose, so an
     invalid ``q_goal`` may be replaced by a valid configuration whose end-effector stays within
