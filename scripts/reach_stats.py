@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import numpy as np
 
@@ -37,6 +38,8 @@ def main() -> None:
         boxes.append(sum(env.shapes[i] == BOX for i in used) / len(used))
         heights.extend(2 * lay["obstacle_size"][used, 2])
         dist.append(float(np.linalg.norm(lay["cube_target"] - lay["cube_start"])))
+        print(f"seed {seed}: joint {joint[-1]}, cube line {ee[-1]}, blocks {blocks[-1]}",
+              file=sys.stderr, flush=True)  # fmt: skip
     print(
         json.dumps(
             {
