@@ -43,6 +43,7 @@ SHIPPED = {
     "value_notac": "value_iql_notac.ckpt",
     "value_notacnomask": "value_iql_notacnomask.ckpt",
     "self_collision_kinova3": "self_collision_kinova3.pt",
+    "self_collision_panda": "self_collision_panda.pt",
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
     "diffusion_policy": "diffusion_policy_maze.ckpt",
