@@ -45,15 +45,17 @@ SHIPPED = {
     "tdmpc2": "tdmpc2_maze.ckpt",
     "diffusion_policy": "diffusion_policy_maze.ckpt",
     "dreamerv3": "dreamerv3_maze.ckpt",
+    "vjepa_ac": "vjepa_ac_cpu.ckpt",  # V-JEPA 2-AC-style predictor (tactic.models.vjepa_ac)
 }
 
 
 # roles whose file is not shipped (too large for the package): train them (docs/baselines.md)
-NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3"})
+# (vjepa_ac: not trained yet; it is trained on the reach task's data, configs/reach/)
+NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3", "vjepa_ac"})
 
 # roles trained on one task's data: with a task group they are searched in its subfolder only
 TASK_ROLES = frozenset(
-    {"world_model", "world_model_notac", "world_model_notacnomask", "draft", "value"}
+    {"world_model", "world_model_notac", "world_model_notacnomask", "draft", "value", "vjepa_ac"}
 )
 
 

@@ -65,7 +65,7 @@ from tactic import keys
 from tactic.checkpoints import resolve_checkpoint
 from tactic.planners.costs import KinematicCost, KinematicCostConfig
 from tactic.planners.hybrid import HybridConfig, HybridCost, HybridRollout, value_terminal
-from tactic.planners.interfaces import Controller, is_latent
+from tactic.planners.interfaces import Controller, Planner, is_latent
 from tactic.planners.mppi import MPPI, MPPIConfig
 from tactic.planners.rollout import KinematicRollout
 from tactic.registry import Entry, Registry
@@ -122,7 +122,8 @@ class SubgoalSchedule:
 
 
 class PlannerModule(TensorDictModuleBase):
-    """Receding-horizon wrapper of :class:`MPPI` with torchrl module semantics.
+    """Receding-horizon wrapper of a planner (:class:`MPPI`, or any
+    :class:`~tactic.planners.interfaces.Planner`) with torchrl module semantics.
 
     Executes the first ``n_execute`` actions of each plan before replanning (queued).
     Call :meth:`reset` at the start of every episode. Every call checks its observation
@@ -131,7 +132,7 @@ class PlannerModule(TensorDictModuleBase):
     finite; a bad input is named in the ``ValueError``.
 
     Args:
-        mppi: the planner.
+        mppi: the planner (MPPI, CEM, ...).
         in_keys: the entries read (default: q, qd, tactile and the Maze goal pose).
         goal_keys: the goal entries among them (checked for finiteness).
     """
@@ -140,7 +141,7 @@ class PlannerModule(TensorDictModuleBase):
 
     def __init__(
         self,
-        mppi: MPPI,
+        mppi: Planner,
         in_keys: Sequence | None = None,
         goal_keys: Sequence = MAZE_GOAL_KEYS,
     ) -> None:
@@ -537,3 +538,4 @@ import tactic.baselines.diffusion_policy.controller  # noqa: E402, F401
 import tactic.baselines.dreamerv3  # noqa: E402, F401
 import tactic.baselines.sanity  # noqa: E402, F401
 import tactic.baselines.tdmpc2  # noqa: E402, F401
+import tactic.planners.vjepa  # noqa: E402, F401  (the V-JEPA 2-AC planners)

@@ -1,6 +1,6 @@
 """The interfaces the planner and the evaluation loop call, declared as Protocols.
 
-Three roles, each checked structurally (``isinstance`` works on any object with the right
+Four roles, each checked structurally (``isinstance`` works on any object with the right
 members, no base class needed):
 
 - :class:`RolloutModel`: predicts what N candidate joint-velocity sequences would do, in
@@ -11,6 +11,8 @@ members, no base class needed):
   (:meth:`~LatentRolloutModel.set_goal`) and episode starts (:meth:`~LatentRolloutModel.
   reset`); MPPI lets it re-score its candidates (:meth:`~LatentRolloutModel.rescore`,
   two-fidelity planning). :class:`~tactic.planners.hybrid.HybridRollout` is one.
+- :class:`Planner`: what the planner module drives: ``reset`` and ``step(state) -> (m, n)``
+  actions; :class:`~tactic.planners.mppi.MPPI` and :class:`~tactic.planners.cem.CEM`.
 - :class:`Controller`: what an episode loop drives: ``reset`` at the start, then one call
   per control step that writes :data:`tactic.keys.ACTION`. The MPPI planner module
   (:class:`~tactic.planners.controller.PlannerModule`) is one; a baseline policy (TD-MPC2,
@@ -102,6 +104,29 @@ class LatentRolloutModel(RolloutModel, Protocol):
         Returns:
             (N,) costs; return ``costs`` unchanged to keep the first scoring.
         """
+        ...
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """A receding-horizon planner as :class:`~tactic.planners.controller.PlannerModule` drives
+    it: :class:`~tactic.planners.mppi.MPPI` and :class:`~tactic.planners.cem.CEM` are two.
+
+    Attributes:
+        robot: the kinematics it plans for (sizes the observation checks).
+        model: its :class:`RolloutModel` (a :class:`LatentRolloutModel` is fed every
+            observation and the goal by the planner module).
+    """
+
+    robot: object
+    model: RolloutModel
+
+    def reset(self) -> None:
+        """Forget the plan (episode start)."""
+        ...
+
+    def step(self, state: TensorDictBase) -> torch.Tensor:
+        """Plan from ``state`` (batch ``()``); return the (m, n) actions to execute, rad/s."""
         ...
 
 

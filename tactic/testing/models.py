@@ -32,7 +32,8 @@ from tactic import keys
 
 __all__ = [
     "DT", "GEN3_DOF", "GEN3_TAXELS", "SyntheticWindowDataModule", "quiet_trainer",
-    "synthetic_batch", "tiny_world_model", "window_stats", "write_tiny_dinov3",
+    "synthetic_batch", "tiny_vjepa_ac", "tiny_world_model", "window_stats", "write_tiny_dinov3",
+    "write_tiny_vjepa2",
 ]  # fmt: skip
 
 DT = 0.1  # s, a coarser step than the real 40 Hz so that windows change visibly
@@ -198,3 +199,32 @@ def tiny_world_model(dm: SyntheticWindowDataModule, **overrides):
         image_size=dm.image_size, action_mean=st["action"]["mean"],
         action_std=st["action"]["std"], qd_std=st["qd"]["std"],
     )  # fmt: skip
+
+
+def write_tiny_vjepa2(path: str | Path, seed: int = 0, **config) -> Path:
+    """Write a randomly initialised V-JEPA 2 (:attr:`VJEPA2Encoder.TINY`, with ``config``
+    overrides) in Hugging Face format to ``path``: the files of ``facebook/vjepa2-vitg-fpc64-256``
+    (config.json, model.safetensors), so it exercises the loading code of the real weights."""
+    from tactic.models.vjepa import VJEPA2Encoder, import_vjepa2
+
+    tf = import_vjepa2()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = tf.VJEPA2Model(tf.VJEPA2Config(**{**VJEPA2Encoder.TINY, **config}))
+    tf.utils.logging.disable_progress_bar()
+    model.save_pretrained(str(path))
+    return Path(path)
+
+
+def tiny_vjepa_ac(n_dof: int = GEN3_DOF, stats: dict | None = None, **overrides):
+    """A :attr:`VJEPA2AC.TINY` predictor on the tiny encoder (random, frozen); ``stats``: a
+    DataModule's statistics (action mean and std)."""
+    from tactic.models.vjepa import VJEPA2Encoder
+    from tactic.models.vjepa_ac import VJEPA2AC
+
+    kw = dict(VJEPA2AC.TINY, n_dof=n_dof, encoder_config=dict(VJEPA2Encoder.TINY),
+              context=2, horizon=4)  # fmt: skip
+    if stats is not None:
+        kw.update(action_mean=stats["action"]["mean"].tolist(),
+                  action_std=stats["action"]["std"].tolist())  # fmt: skip
+    return VJEPA2AC(**{**kw, **overrides})
