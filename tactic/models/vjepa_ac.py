@@ -472,9 +472,16 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         return self.encode_frames(rgb), q, a
 
     def losses(self, batch: TensorDictBase, horizon: int | None = None) -> dict[str, Tensor]:
-        """Teacher-forcing and rollout L1 on a (B, T) batch; with ``horizon`` the rollout runs
-        that many frames (validation: the whole window, per step and against copy-last)."""
-        z, q, a = self.frames(batch)
+        """Teacher-forcing and rollout L1 on a (B, T) batch of rows (see :meth:`frames` and
+        :meth:`latent_losses`)."""
+        return self.latent_losses(*self.frames(batch), horizon=horizon)
+
+    def latent_losses(
+        self, z: Tensor, q: Tensor, a: Tensor, horizon: int | None = None
+    ) -> dict[str, Tensor]:
+        """Teacher-forcing and rollout L1 on frames: latents (B, F, P, d), joint states
+        (B, F, n), frame actions (B, F - 1, n); with ``horizon`` the rollout runs that many
+        frames (validation: the whole window, per step and against copy-last)."""
         F_ = z.shape[1]
         teacher = l1_latent(self.predict(z[:, :-1], a, q[:, :-1]), z[:, 1:])
         c = min(self.context_frames, F_ - 1)
