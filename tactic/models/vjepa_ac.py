@@ -110,6 +110,33 @@ def rope_3d(x: Tensor, pos: Tensor) -> Tensor:
     return torch.cat([*parts, x[..., 3 * c :]], dim=-1)
 
 
+def rope_tables(pos: Tensor, d: int, base: float = 10000.0) -> tuple[Tensor, Tensor, Tensor]:
+    """:func:`rope_3d` as tables computed once per sequence: ``rope_3d(x, pos) == x * cos +
+    x[..., perm] * sin`` for every x of width ``d`` (what the blocks apply to q and k).
+
+    Args:
+        pos: (S, 3) positions. d: feature width (the attention head's).
+
+    Returns:
+        ``(cos (S, d), sin (S, d), perm (d,))``; unrotated features have cos 1 and sin 0, and
+        ``sin`` carries the sign of each pair's rotation.
+    """
+    c = 2 * (d // 6)
+    half = c // 2
+    cos = torch.ones(pos.shape[0], d, device=pos.device)
+    sin = torch.zeros(pos.shape[0], d, device=pos.device)
+    perm = torch.arange(d, device=pos.device)
+    if half:
+        freq = base ** (-torch.arange(0, c, 2, device=pos.device, dtype=torch.float32) / c)
+        for i in range(3):
+            ang = pos[:, i].to(torch.float32)[:, None] * freq  # (S, c / 2)
+            lo, hi = i * c, i * c + half
+            cos[:, lo:hi], cos[:, hi : hi + half] = ang.cos(), ang.cos()
+            sin[:, lo:hi], sin[:, hi : hi + half] = -ang.sin(), ang.sin()
+            perm[lo:hi], perm[hi : hi + half] = perm[hi : hi + half].clone(), perm[lo:hi].clone()
+    return cos, sin, perm
+
+
 def block_causal_mask(
     n_frames: int, tokens_per_frame: int, device: torch.device | str | None = None
 ) -> Tensor:
@@ -155,11 +182,14 @@ class ACBlock(nn.Module):
         hidden = int(dim * mlp_ratio)
         self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
 
-    def forward(self, x: Tensor, pos: Tensor, mask: Tensor) -> Tensor:
-        """x (B, S, dim), pos (S, 3), mask (S, S) bool -> (B, S, dim)."""
+    def forward(self, x: Tensor, rope: tuple[Tensor, Tensor, Tensor], mask: Tensor) -> Tensor:
+        """x (B, S, dim), ``rope`` the :func:`rope_tables` of the head width, mask (S, S)
+        bool -> (B, S, dim)."""
         B, S, D = x.shape
         q, k, v = self.qkv(self.norm1(x)).view(B, S, 3, self.heads, -1).permute(2, 0, 3, 1, 4)
-        q, k = rope_3d(q, pos), rope_3d(k, pos)  # (B, heads, S, d_h)
+        cos, sin, perm = rope
+        q = q * cos + q[..., perm] * sin  # = rope_3d(q, pos), (B, heads, S, d_h)
+        k = k * cos + k[..., perm] * sin
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
         x = x + self.proj(y.transpose(1, 2).reshape(B, S, D))
         return x + self.mlp(self.norm2(x))
@@ -194,6 +224,7 @@ class ACPredictor(nn.Module):
         self.action_embed = nn.Linear(n_action, dim)
         self.state_embed = nn.Linear(n_state, dim)
         self.blocks = nn.ModuleList(ACBlock(dim, heads, mlp_ratio) for _ in range(depth))
+        self.head_dim = dim // heads
         self.norm = nn.LayerNorm(dim, eps=1e-6)
         self.out = nn.Linear(dim, latent_dim)
         self.apply(self._init)
@@ -233,8 +264,10 @@ class ACPredictor(nn.Module):
         T = self.N_COND + P
         mask = block_causal_mask(K, T, device=z.device)
         pos = token_positions(K, self.grid, self.N_COND, device=z.device)
+        rope = tuple(t.to(x.dtype) if t.is_floating_point() else t
+                     for t in rope_tables(pos, self.head_dim))  # fmt: skip
         for blk in self.blocks:
-            x = blk(x, pos, mask)
+            x = blk(x, rope, mask)
         x = x.view(B, K, T, -1)[:, :, self.N_COND :]  # the patch tokens
         return self.out(self.norm(x))
 

@@ -28,8 +28,10 @@ Options: ``task``; ``world_model`` (a ``tactic fit`` checkpoint of
 checkpoint folder, ``checkpoints/<task.checkpoints>/vjepa_ac_cpu.ckpt``); ``goal``
 (:class:`~tactic.planners.hybrid_goal.HybridGoalConfig`, ``w_ee`` is set to 0 by the
 latent-only variants); ``cem`` (:class:`~tactic.planners.cem.CEMConfig`) or ``mppi``
-(:class:`~tactic.planners.mppi.MPPIConfig`); ``robot``, ``device``. The first action of a
-plan is held for one frame before replanning (CEM: ``n_execute`` defaults to the stride).
+(:class:`~tactic.planners.mppi.MPPIConfig`, default without the cross-replan smoothing term:
+the goal energies are of order 1 and the Maze's ``w_smooth`` would dominate them);
+``robot``, ``device``. The first action of a plan is held for one frame before replanning
+(CEM: ``n_execute`` defaults to the stride).
 """
 
 from __future__ import annotations
@@ -212,6 +214,8 @@ def _build(
     """A V-JEPA 2-AC planner on the task's robot from a ``vjepa_ac`` checkpoint."""
     from tactic.models.vjepa_ac import VJEPA2AC
 
+    if mppi is None:  # the goal energies are O(1): the Maze's smoothing weight would dominate
+        mppi = MPPIConfig(w_smooth=0.0)
     goal_keys, robot, mcfg, _ = _setup(task, robot, mppi, None, False, False, torch.float32,
                                        device)  # fmt: skip
     control_dt = task.control_dt if task is not None else mcfg.dt

@@ -12,11 +12,12 @@ pytest.importorskip("transformers")
 from tactic import keys  # noqa: E402
 from tactic.data.datamodule import EpisodeDataModule  # noqa: E402
 from tactic.models.vjepa_ac import (  # noqa: E402
-    ACPredictor,
     VJEPA2AC,
+    ACPredictor,
     block_causal_mask,
     rope_3d,
     rope_rotate,
+    rope_tables,
     token_positions,
 )
 from tactic.testing.data import make_synthetic_dataset  # noqa: E402
@@ -43,7 +44,10 @@ def test_rope_is_a_rotation_with_relative_inner_products():
     for i in range(d // 2):
         th = p / 10000 ** (2 * i / d)
         c, s = math.cos(th), math.sin(th)
-        ref[i], ref[i + d // 2] = c * x[3, i] - s * x[3, i + d // 2], s * x[3, i] + c * x[3, i + d // 2]
+        ref[i], ref[i + d // 2] = (
+            c * x[3, i] - s * x[3, i + d // 2],
+            s * x[3, i] + c * x[3, i + d // 2],
+        )
     assert torch.allclose(rope_rotate(x[3:4], torch.tensor([p]))[0], ref, atol=1e-5)
 
 
@@ -56,6 +60,11 @@ def test_rope_3d_rotates_each_axis_chunk():
     assert torch.allclose(out[:, 0, :4], rope_rotate(x[:, 0:1, :4], pos[0:1, 0])[:, 0])
     assert torch.equal(out[:, 0, 4:12], x[:, 0, 4:12])  # rows/cols at 0 for token 0
     assert torch.allclose(out[:, 2, 8:12], rope_rotate(x[:, 2:3, 8:12], pos[2:3, 2])[:, 0])
+    # the tables the blocks use give the same rotation
+    for d in (14, 12, 16, 5):
+        y = torch.randn(3, 4, d)
+        cos, sin, perm = rope_tables(pos, d)
+        assert torch.allclose(y * cos + y[..., perm] * sin, rope_3d(y, pos), atol=1e-6)
 
 
 def test_block_causal_mask_and_positions_brute_force():
@@ -83,7 +92,9 @@ def test_predictor_shapes_and_block_causality():
     for t in range(4):
         for which in range(3):
             z2, a2, s2 = z.clone(), a.clone(), s.clone()
-            (z2, a2, s2)[which][:, t + 1 :] += 10 * torch.randn_like((z2, a2, s2)[which][:, t + 1 :])
+            (z2, a2, s2)[which][:, t + 1 :] += 10 * torch.randn_like(
+                (z2, a2, s2)[which][:, t + 1 :]
+            )
             out2 = net(z2, a2, s2)
             assert torch.equal(out2[:, : t + 1], out[:, : t + 1])
             assert not torch.allclose(out2[:, t + 1], out[:, t + 1])
@@ -211,6 +222,8 @@ def test_cpu_config_trains_through_tactic_fit(dataset, tmp_path, monkeypatch):
     assert hp.action_mean == pytest.approx(dm.stats["action"]["mean"].tolist())
     assert (hp.context, hp.horizon, hp.n_dof) == (dm.context, dm.horizon, dm.n_dof)
     assert cli.model.window_frames >= cli.model.context_frames + 1
-    argv = ["fit", *argv, "--data.init_args.batch_size", "2", "--trainer.fast_dev_run", "true",
-            "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false"]  # fmt: skip
+    argv = [
+        "fit", *argv, "--data.init_args.batch_size", "2", "--trainer.fast_dev_run", "true",
+        "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
+    ]  # fmt: skip
     assert main(argv) == 0
