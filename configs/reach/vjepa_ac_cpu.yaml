@@ -4,10 +4,11 @@
 #   tactic fit --config configs/reach/vjepa_ac_cpu.yaml --data.init_args.root data/reach_25pct
 # Encoder: the V-JEPA 2 architecture at 64 px (4 x 4 patches of width 128, 4 layers), frozen
 # at its seeded random initialisation (no pretraining: the released ViT-g does not run at
-# planning rates on this CPU). For the released weights set
-#   --model.init_args.encoder_path /path/to/vjepa2-vitg-fpc64-256 --model.init_args.encoder_config null
-#   --model.init_args.crop_fraction 0.875
-# Frames every 4th row (40 Hz rows -> 10 Hz frames); a window of 8 + 16 rows holds 6 frames:
+# planning rates on this CPU). For the released weights (docs/pretrained.md) add
+#   --model.init_args.encoder_path /path/to/vjepa2-vitg-fpc64-256 --model.init_args.crop_fraction 0.875
+# (an existing folder takes precedence over encoder_config; collect 256 px images for it).
+# Predictor: 4 blocks of width 64 (V-JEPA 2-AC: 24 of 1024), sized so that CEM plans on one
+# core (scripts/vjepa_timing.py). Frames every 4th row (40 Hz rows -> 10 Hz frames); a window of 8 + 16 rows holds 6 frames:
 # 2 context frames, 4 predicted (the planner's horizon). Loss: teacher forcing + 2-step
 # rollout, L1 on layer-normalised latents. Action statistics and L, H are linked from the
 # DataModule (tactic.cli.fit); n_dof is the length of the action statistics.
@@ -55,7 +56,7 @@ model:
     crop_fraction: 1.0        # the whole 64 px image (the processor's 224/256 zooms in)
     normalize_latents: true
     frame_stride: 4           # rows per frame
-    pred_dim: 128             # V-JEPA 2-AC: 1024
+    pred_dim: 64              # V-JEPA 2-AC: 1024
     pred_depth: 4             # V-JEPA 2-AC: 24
     pred_heads: 4             # V-JEPA 2-AC: 16
     rollout_steps: 2          # V-JEPA 2-AC: 2

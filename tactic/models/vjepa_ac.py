@@ -182,17 +182,35 @@ class ACBlock(nn.Module):
         hidden = int(dim * mlp_ratio)
         self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
 
-    def forward(self, x: Tensor, rope: tuple[Tensor, Tensor, Tensor], mask: Tensor) -> Tensor:
-        """x (B, S, dim), ``rope`` the :func:`rope_tables` of the head width, mask (S, S)
-        bool -> (B, S, dim)."""
+    def forward(
+        self,
+        x: Tensor,
+        rope: tuple[Tensor, Tensor, Tensor],
+        mask: Tensor | None,
+        past: tuple[Tensor, Tensor] | None = None,
+    ) -> tuple[Tensor, tuple[Tensor, Tensor]]:
+        """One block over new tokens, optionally after cached earlier ones.
+
+        Args:
+            x: (B, S, dim) the new tokens. rope: the :func:`rope_tables` of their positions
+                (head width). mask: (S, S_past + S) bool, True where a new token may attend;
+                None: everywhere.
+            past: the ``(k, v)`` (B or 1, heads, S_past, d_h) of earlier tokens (rotated).
+
+        Returns:
+            ``(x (B, S, dim), (k, v))`` with the new tokens' keys and values appended.
+        """
         B, S, D = x.shape
         q, k, v = self.qkv(self.norm1(x)).view(B, S, 3, self.heads, -1).permute(2, 0, 3, 1, 4)
         cos, sin, perm = rope
         q = q * cos + q[..., perm] * sin  # = rope_3d(q, pos), (B, heads, S, d_h)
         k = k * cos + k[..., perm] * sin
+        if past is not None:
+            k = torch.cat([past[0].expand(B, -1, -1, -1), k], dim=2)
+            v = torch.cat([past[1].expand(B, -1, -1, -1), v], dim=2)
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
         x = x + self.proj(y.transpose(1, 2).reshape(B, S, D))
-        return x + self.mlp(self.norm2(x))
+        return x + self.mlp(self.norm2(x)), (k, v)
 
 
 class ACPredictor(nn.Module):
@@ -249,6 +267,29 @@ class ACPredictor(nn.Module):
         Returns:
             (B, K, P, d): output k predicts the tokens of frame k + 1.
         """
+        return self.forward_cached(z, actions, states)[0]
+
+    def forward_cached(
+        self,
+        z: Tensor,
+        actions: Tensor,
+        states: Tensor,
+        past: list[tuple[Tensor, Tensor]] | None = None,
+        first_frame: int = 0,
+    ) -> tuple[Tensor, list[tuple[Tensor, Tensor]]]:
+        """:meth:`forward` for frames ``first_frame..first_frame+K-1`` after cached earlier
+        frames: with block-causal attention the earlier frames' keys and values do not depend
+        on later frames, so an autoregressive rollout computes each frame once.
+
+        Args:
+            z, actions, states: the new frames, as for :meth:`forward`.
+            past: per block, the ``(k, v)`` of frames ``0..first_frame-1`` (batch B or 1),
+                as this method returns them; None: no earlier frames.
+            first_frame: the time index of the first new frame.
+
+        Returns:
+            ``(predictions (B, K, P, d), cache)``, the cache covering every frame so far.
+        """
         B, K, P, _ = z.shape
         if P != self.P:
             raise ValueError(f"frames have {P} patch tokens, the predictor expects {self.P}")
@@ -262,14 +303,20 @@ class ACPredictor(nn.Module):
         )  # fmt: skip  (B, K, 2 + P, dim)
         x = x.flatten(1, 2)  # (B, K (2 + P), dim): interleaved frame by frame
         T = self.N_COND + P
-        mask = block_causal_mask(K, T, device=z.device)
+        mask = None if K == 1 else block_causal_mask(K, T, device=z.device)
+        if mask is not None and past is not None:  # every earlier frame is visible
+            seen = torch.ones(K * T, past[0][0].shape[2], dtype=torch.bool, device=z.device)
+            mask = torch.cat([seen, mask], dim=1)
         pos = token_positions(K, self.grid, self.N_COND, device=z.device)
+        pos[:, 0] += first_frame
         rope = tuple(t.to(x.dtype) if t.is_floating_point() else t
                      for t in rope_tables(pos, self.head_dim))  # fmt: skip
-        for blk in self.blocks:
-            x = blk(x, rope, mask)
+        cache = []
+        for i, blk in enumerate(self.blocks):
+            x, kv = blk(x, rope, mask, None if past is None else past[i])
+            cache.append(kv)
         x = x.view(B, K, T, -1)[:, :, self.N_COND :]  # the patch tokens
-        return self.out(self.norm(x))
+        return self.out(self.norm(x)), cache
 
 
 # ---------------------------------------------------------------------------- the model
@@ -449,7 +496,16 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         """One block-causal pass: frames (B, K, P, d), their actions (B, K, n) rad/s and joint
         states (B, K, n) rad -> next-frame predictions (B, K, P, d)."""
         out = self.predictor(z, self.normalize_actions(actions), joints_to_sincos(q))
+        return self._finish(out)
+
+    def _finish(self, out: Tensor) -> Tensor:
         return F.layer_norm(out, (out.shape[-1],)) if self.hparams.normalize_latents else out
+
+    def _cached(self, z, actions, q, past, first_frame):
+        out, cache = self.predictor.forward_cached(
+            z, self.normalize_actions(actions), joints_to_sincos(q), past, first_frame
+        )
+        return self._finish(out), cache
 
     def rollout(
         self,
@@ -458,27 +514,46 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         a_context: Tensor | None,
         actions: Tensor,
         q_future: Tensor,
+        use_cache: bool = True,
     ) -> Tensor:
         """Autoregressive prediction of N candidate frame-action sequences.
 
         Args:
-            z_context: (N or 1, c, P, d) encoded context frames, oldest first.
+            z_context: (N or 1, c, P, d) encoded context frames, oldest first (the three
+                context tensors share their batch size).
             q_context: (N or 1, c, n) their joint states, rad.
             a_context: (N or 1, c - 1, n) frame actions executed between them, rad/s (None:
                 zero, an arm at rest, e.g. a context of repeated first frames).
             actions: (N, H, n) candidate frame actions a_t..a_{t+H-1}, rad/s.
             q_future: (N, H, n) joint states of the predicted frames t+1..t+H, rad (the
                 kinematic integration of the candidates; the last one is not an input).
+            use_cache: compute each frame once (keys and values of earlier frames cached, the
+                context's shared frames at batch 1); False: re-run the whole sequence at every
+                step (the same predictions, the reference the test compares against).
 
         Returns:
             (N, H, P, d) predicted latents of frames t+1..t+H.
         """
         N, H, n = actions.shape
         c = z_context.shape[1]
-        z = z_context.expand(N, -1, -1, -1)
-        q_in = torch.cat([q_context.expand(N, -1, -1), q_future[:, : H - 1]], dim=1)
         if a_context is None:
             a_context = actions.new_zeros(1, c - 1, n)
+        if use_cache:
+            past = None
+            if c > 1:  # frames before the newest: the same for every candidate
+                _, past = self._cached(z_context[:, :-1], a_context, q_context[:, :-1], None, 0)
+            z_in, q_in = (
+                z_context[:, -1:].expand(N, -1, -1, -1),
+                q_context[:, -1:].expand(N, -1, -1),
+            )
+            preds = []
+            for h in range(H):
+                nxt, past = self._cached(z_in, actions[:, h : h + 1], q_in, past, c - 1 + h)
+                preds.append(nxt)
+                z_in, q_in = nxt, q_future[:, h : h + 1]
+            return torch.cat(preds, dim=1)
+        z = z_context.expand(N, -1, -1, -1)
+        q_in = torch.cat([q_context.expand(N, -1, -1), q_future[:, : H - 1]], dim=1)
         a_in = torch.cat([a_context.expand(N, -1, -1), actions], dim=1)  # (N, c - 1 + H, n)
         preds = []
         for h in range(H):

@@ -81,6 +81,28 @@ def test_block_causal_mask_and_positions_brute_force():
 
 
 # ---------------------------------------------------------------------------- the network
+def test_cached_frames_give_the_full_forward():
+    """forward_cached over frames 2..4 after a cache of frames 0..1 = forward over 0..4."""
+    torch.manual_seed(0)
+    net = ACPredictor(latent_dim=12, grid=(2, 2), n_action=3, n_state=6, dim=18, depth=3,
+                      heads=3).eval()  # fmt: skip
+    z, a, s = torch.randn(2, 5, 4, 12), torch.randn(2, 5, 3), torch.randn(2, 5, 6)
+    full = net(z, a, s)
+    head, past = net.forward_cached(z[:, :2], a[:, :2], s[:, :2])
+    tail, cache = net.forward_cached(z[:, 2:], a[:, 2:], s[:, 2:], past, first_frame=2)
+    assert torch.allclose(torch.cat([head, tail], 1), full, atol=1e-5)
+    assert cache[0][0].shape == (2, 3, 5 * 6, 6)  # (B, heads, frames x tokens, head width)
+    for t in range(2, 5):  # one frame at a time
+        one, past = net.forward_cached(z[:, t : t + 1], a[:, t : t + 1], s[:, t : t + 1], past,
+                                       first_frame=t)  # fmt: skip
+        assert torch.allclose(one[:, 0], full[:, t], atol=1e-5)
+    # a batch-1 cache serves a batch of candidates
+    _, p1 = net.forward_cached(z[:1, :2], a[:1, :2], s[:1, :2])
+    many, _ = net.forward_cached(z[:1, 2:3].expand(4, -1, -1, -1), torch.randn(4, 1, 3),
+                                 s[:1, 2:3].expand(4, -1, -1), p1, first_frame=2)  # fmt: skip
+    assert many.shape == (4, 1, 4, 12)
+
+
 def test_predictor_shapes_and_block_causality():
     """Changing frame t+1's tokens, action or state leaves the outputs of frames <= t."""
     torch.manual_seed(0)
@@ -124,6 +146,12 @@ def test_model_rollout_shapes_and_causality():
         q3[:, -1] += 5.0
         assert torch.equal(m.rollout(z, q, a, u, q3), out)
         assert torch.allclose(m.rollout(z, q, a, u[2:3], q_f[2:3]), out[2:3], atol=1e-5)
+        # the cached rollout (each frame computed once) is the full re-run at every step
+        ref = m.rollout(z, q, a, u, q_f, use_cache=False)
+        assert torch.allclose(out, ref, atol=1e-5)
+        one = m.rollout(z[:, 1:], q[:, 1:], None, u, q_f)  # c = 1: no shared prefix
+        assert torch.allclose(one, m.rollout(z[:, 1:], q[:, 1:], None, u, q_f, use_cache=False),
+                              atol=1e-5)  # fmt: skip
         # normalised predictions (the V-JEPA 2-AC representations)
         assert torch.allclose(out.mean(-1), torch.zeros(6, 4, P), atol=1e-5)
 
@@ -224,6 +252,52 @@ def test_cpu_config_trains_through_tactic_fit(dataset, tmp_path, monkeypatch):
     assert cli.model.window_frames >= cli.model.context_frames + 1
     argv = [
         "fit", *argv, "--data.init_args.batch_size", "2", "--trainer.fast_dev_run", "true",
+        "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
+    ]  # fmt: skip
+    assert main(argv) == 0
+
+
+# ---------------------------------------------------------------------------- collected data
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory):
+    """Episodes collected on a real task (the Maze, 32 px images) with the ``ci`` preset
+    shortened as in tests/data/test_collect.py: one expert and one random-play episode."""
+    from tactic.data.collect import collect
+    from tactic.data.drivers import TrackConfig
+    from tactic.data.presets import preset
+
+    cfg = preset("ci", n_expert=1, n_random=1, random_seconds=0.5, expert_seconds=8.0,
+                 image_size=32, track=TrackConfig(kp=6.0, speed=(1.2, 1.2)))  # fmt: skip
+    root = tmp_path_factory.mktemp("collect") / "maze_ci"
+    collect(root, cfg, workers=1, progress=False)
+    return root
+
+
+@pytest.mark.slow
+def test_trains_on_collected_episodes(collected, tmp_path, monkeypatch):
+    """Stored episodes of a real task through EpisodeDataModule: frames of rendered images,
+    a few predictor steps lower the loss, and the CPU config runs through ``tactic fit``."""
+    from tactic.cli.fit import main
+
+    dm = _datamodule(collected, context=4, horizon=8, val_fraction=0.0)
+    batch = next(iter(dm.train_dataloader()))
+    torch.manual_seed(0)
+    m = tiny_vjepa_ac(stats=dm.stats, frame_stride=4, context=4, horizon=8)
+    z, q, a = frames = m.frames(batch)
+    assert z.shape[1] == 3 and torch.equal(q, batch.get(keys.Q)[:, [0, 4, 8]])
+    opt = m.configure_optimizers()
+    first = float(m.latent_losses(*frames)["loss"])
+    for _ in range(20):
+        loss = m.latent_losses(*frames)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(m.latent_losses(*frames)["loss"]) < 0.8 * first
+    monkeypatch.chdir(tmp_path)
+    argv = [
+        "fit", "--config", str(CONFIGS / "reach" / "vjepa_ac_cpu.yaml"),
+        "--data.init_args.root", str(collected), "--data.init_args.batch_size", "2",
+        "--data.init_args.val_fraction", "0.0", "--trainer.fast_dev_run", "true",
         "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
     ]  # fmt: skip
     assert main(argv) == 0
