@@ -72,7 +72,7 @@ def test_a_pressed_pad_turns_its_pixels_to_the_force_colour(maze):
     assert (px[:, 0] - px[:, 1]).mean() > 0.25 and (px[:, 2] - px[:, 1]).mean() > 0.25
     # only one pad changed: the changed pixels sit in one small region
     ys, xs = np.nonzero(changed)
-    assert ys.ptp() < 40 and xs.ptp() < 40
+    assert np.ptp(ys) < 40 and np.ptp(xs) < 40
 
 
 def test_contacts_on_uncovered_links_and_the_goal_are_drawn(maze):
