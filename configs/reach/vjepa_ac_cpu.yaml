@@ -3,13 +3,14 @@
 #   tactic fit --config configs/reach/vjepa_ac_cpu.yaml                 # data/reach
 #   tactic fit --config configs/reach/vjepa_ac_cpu.yaml --data.init_args.root data/reach_25pct
 # Encoder: the V-JEPA 2 architecture at 64 px (4 x 4 patches of width 128, 4 layers), frozen
-# at its seeded random initialisation (no pretraining: the released ViT-g does not run at
-# planning rates on this CPU). For the released weights (docs/pretrained.md) add
+# at its seeded random initialisation (no pretraining: the released ViT-g takes ~5 s per frame
+# on one core here, scripts/vjepa_timing.py --released vitg). For the released weights add
 #   --model.init_args.encoder_path /path/to/vjepa2-vitg-fpc64-256 --model.init_args.crop_fraction 0.875
-# (an existing folder takes precedence over encoder_config; collect 256 px images for it).
-# Predictor: 4 blocks of width 64 (V-JEPA 2-AC: 24 of 1024), sized so that CEM plans on one
-# core (scripts/vjepa_timing.py). Frames every 4th row (40 Hz rows -> 10 Hz frames); a window of 8 + 16 rows holds 6 frames:
-# 2 context frames, 4 predicted (the planner's horizon). Loss: teacher forcing + 2-step
+# (an existing folder takes precedence over encoder_config; collect 256 px images for it;
+# docs/pretrained.md). Predictor: 4 blocks of width 64 (V-JEPA 2-AC: 24 of 1024), sized so
+# that CEM plans on one core (scripts/vjepa_timing.py). Frames every 4th row (40 Hz rows ->
+# 10 Hz frames); a window of 8 + 16 rows holds 6 frames: 2 context frames, 4 predicted (the
+# planner's horizon). Loss: teacher forcing + 2-step
 # rollout, L1 on layer-normalised latents. Action statistics and L, H are linked from the
 # DataModule (tactic.cli.fit); n_dof is the length of the action statistics.
 seed_everything: 0
