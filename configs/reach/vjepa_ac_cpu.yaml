@@ -1,7 +1,7 @@
 # V-JEPA 2-AC-style action-conditioned predictor on a frozen V-JEPA 2 encoder, sized for a
 # 2-core CPU (tactic.models.vjepa_ac; docs/pretrained.md).
 #   tactic fit --config configs/reach/vjepa_ac_cpu.yaml                 # data/reach
-#   tactic fit --config configs/reach/vjepa_ac_cpu.yaml --data.init_args.root data/reach_25pct
+#   tactic fit --config configs/reach/vjepa_ac_cpu.yaml --data.init_args.root /my/reach/data
 # Encoder: the V-JEPA 2 architecture at 64 px (4 x 4 patches of width 128, 4 layers), frozen
 # at its seeded random initialisation (no pretraining: the released ViT-g takes ~5 s per frame
 # on one core here, scripts/vjepa_timing.py --released vitg). For the released weights add

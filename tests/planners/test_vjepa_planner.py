@@ -117,6 +117,11 @@ def test_held_planner_repeats_the_first_action():
 
     held = HeldPlanner(Two(), 4)
     assert isinstance(held, Planner)
+    from tactic.planners.costs import KinematicCost
+    from tactic.planners.mppi import MPPI
+
+    bot = load_robot("kinova3").float()
+    assert isinstance(MPPI(bot, JointIntegrator(), KinematicCost(bot)), Planner)  # both are
     assert torch.equal(held.step(None), torch.ones(4, 7))
 
 
