@@ -572,6 +572,11 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         F_ = (T - 1) // s + 1
         if F_ < 2:
             raise ValueError(f"a window of {T} rows at stride {s} holds fewer than 2 frames")
+        if keys.RGB not in batch.keys(True):
+            raise KeyError(
+                "the V-JEPA predictor trains on RGB frames: the batch has none (a dataset "
+                "collected without images, or EpisodeDataModule(images=False))"
+            )
         rows = torch.arange(F_, device=batch.device) * s
         rgb = batch.get(keys.RGB)[:, rows]  # (B, F, H, W, 3)
         q = batch.get(keys.Q)[:, rows].float()

@@ -181,6 +181,8 @@ def test_frames_of_a_window(dataset):
     act = batch.get(keys.ACTION)
     assert torch.allclose(a[:, 1], act[:, 3:6].mean(1))  # frame 1: mean of rows 3, 4, 5
     assert torch.equal(z[:, 1], m.encode_frames(batch.get(keys.RGB)[:, 3]))
+    with pytest.raises(KeyError, match="RGB"):
+        m.frames(batch.exclude(keys.RGB))
     with pytest.raises(ValueError, match="lengthen the horizon"):
         tiny_vjepa_ac(frame_stride=3, context=4, horizon=5, context_frames=3)
 
