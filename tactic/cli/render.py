@@ -100,7 +100,7 @@ def render_task(
         if panel_only:
             return observation_panel(td, out, **kw)
         w, h = view_size
-        view = ThirdPersonView(env, ViewConfig(width=w, height=h))
+        view = ThirdPersonView(env, ViewConfig(width=w, height=h, **env.view_camera))
         try:
             image = view.render(f.cpu().numpy())
         finally:

@@ -50,7 +50,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -136,6 +136,9 @@ class ArmEnv(EnvBase):
     """
 
     task_name: str = "arm"  # TaskSpec.name; a registered task's name
+    # the third-person camera pictures and videos of the task use (ViewConfig fields: lookat,
+    # distance, azimuth, elevation); empty: ViewConfig's defaults, framed for the Maze
+    view_camera: ClassVar[dict[str, Any]] = {}
 
     def __init__(
         self,

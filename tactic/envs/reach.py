@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -64,6 +65,8 @@ _CUBE_RGBA = (0.0, 0.75, 0.75, 1.0)
 _TABLE_RGBA = (0.62, 0.5, 0.36, 1.0)
 _BOX_RGBA = (0.85, 0.3, 0.1, 1.0)
 _CYLINDER_RGBA = (0.7, 0.2, 0.2, 1.0)
+# the observation camera: across the table in front of the arm, aimed at the workspace
+FRONT_CAMERA = dict(pos=(1.4, 0.0, 1.05), lookat=(0.4, 0.0, 0.15), fovy=45.0)
 # the hand pointing down, its x axis along the base's +x: the orientation at zero yaw
 _DOWN = np.diag([1.0, -1.0, -1.0])
 
@@ -72,8 +75,9 @@ _DOWN = np.diag([1.0, -1.0, -1.0])
 class ReachSceneConfig(SceneConfig):
     """The arm's scene plus the table, the held cube and the obstacle slots."""
 
-    # the overhead camera above the middle of the workspace (x 0.3-0.65 m, |y| <= 0.4 m)
-    camera: CameraConfig = field(default_factory=lambda: CameraConfig(pos=(0.45, 0.0, 1.9)))
+    # a front camera across the table, looking back at the workspace: from above the held
+    # cube would hide under the hand
+    camera: CameraConfig = field(default_factory=lambda: CameraConfig(**FRONT_CAMERA))
     table_x: tuple[float, float] = (-0.3, 1.0)  # m, extent of the table top along x
     table_y: tuple[float, float] = (-0.75, 0.75)  # m, and along y
     cube_half: float = 0.025  # m, half the cube's side
@@ -278,6 +282,10 @@ class ReachEnv(ArmEnv):
     cfg: ReachConfig
     ix: ReachIndex
     task_name = "reach"
+    # pictures: from the front-left of the table, low enough to see the cube under the hand
+    view_camera: ClassVar[dict[str, Any]] = dict(
+        lookat=(0.45, 0.0, 0.15), distance=1.15, azimuth=155.0, elevation=-30.0
+    )
 
     def __init__(
         self,
@@ -603,8 +611,7 @@ def reach_config(
     if bad:
         raise TypeError(f"unknown Reach option(s) {bad}; ReachConfig fields: {known}")
     h, w = (image_size, image_size) if isinstance(image_size, int) else image_size
-    scene = ReachSceneConfig()
-    scene.camera = CameraConfig(pos=scene.camera.pos, fovy=scene.camera.fovy, height=h, width=w)
+    scene = ReachSceneConfig(camera=CameraConfig(**FRONT_CAMERA, height=h, width=w))
     cfg = ReachConfig(scene=scene, images=images)
     for name, value in overrides.items():
         setattr(cfg, name, value)

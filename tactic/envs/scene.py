@@ -11,7 +11,8 @@
   robosuite's Kinova3 file already has it;
 - one visual box site per taxel pad (group 3, hidden from the observation camera);
 - a floor plane (it collides with the arm only: ``contype=0``), one directional light
-  without shadows and the overhead camera ``overhead``.
+  without shadows and the observation camera ``overhead`` (straight down by default, or
+  aimed at a point: :class:`CameraConfig`).
 
 A task then adds its props (poles, a bed, a box...) to the returned spec, e.g.
 ``spec.worldbody.add_body(...)``, before the spec is compiled once per environment
@@ -38,16 +39,37 @@ TAXEL_PREFIX = "taxel"
 
 @dataclass
 class CameraConfig:
-    """Overhead RGB-D camera.
+    """The observation RGB-D camera (named ``overhead`` in the scene).
 
-    The camera looks straight down from ``pos``; its image "up" points along the base's
-    +x axis, so the robot appears at the bottom of the frame and the workspace above it.
+    By default the camera looks straight down from ``pos``; its image "up" points along the
+    base's +x axis, so the robot appears at the bottom of the frame and the workspace above
+    it. With ``lookat`` it looks from ``pos`` at that point instead, the image's up toward
+    the base's +z (an oblique or front view).
     """
 
     pos: tuple[float, float, float] = (0.42, 0.0, 1.9)  # m, in the base frame
     fovy: float = 32.0  # deg, vertical field of view
     height: int = 64  # px
     width: int = 64  # px
+    lookat: tuple[float, float, float] | None = None  # m, the point looked at; None: straight down
+
+
+def camera_rotation(cfg: CameraConfig) -> np.ndarray:
+    """The camera's MuJoCo frame (3, 3), columns x right, y up, z backward (it looks along -z).
+
+    Straight down (``lookat`` None): x = base -y, y = base +x, z = base +z. Else z points from
+    ``lookat`` back to ``pos``, x = forward x base z (horizontal, to the right), y = z x x.
+    """
+    if cfg.lookat is None:
+        return np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T
+    forward = np.asarray(cfg.lookat, dtype=np.float64) - np.asarray(cfg.pos, dtype=np.float64)
+    forward /= np.linalg.norm(forward)
+    x = np.cross(forward, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-6:
+        raise ValueError("lookat straight below pos: leave lookat None for a downward camera")
+    x /= np.linalg.norm(x)
+    z = -forward
+    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 @dataclass
@@ -120,10 +142,9 @@ def build_arm_spec(robot: Robot, cfg: SceneConfig) -> mujoco.MjSpec:
         conaffinity=1,
     )
     c = cfg.camera
-    # MuJoCo cameras look along their -z; x right, y up in the image. Looking down with the
-    # image's up along base +x: camera x = base -y, camera y = base +x, camera z = base +z.
-    R_cam = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T
-    world.add_camera(name=CAMERA, pos=list(c.pos), quat=mat_to_quat(R_cam), fovy=c.fovy)
+    # MuJoCo cameras look along their -z; x right, y up in the image (camera_rotation)
+    quat = mat_to_quat(camera_rotation(c))
+    world.add_camera(name=CAMERA, pos=list(c.pos), quat=quat, fovy=c.fovy)
     return spec
 
 

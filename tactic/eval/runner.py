@@ -293,7 +293,7 @@ def execute_job(job: EpisodeJob) -> JobResult:
         w, h = job.video_size
         title = f"{job.label} on {job.task}, seed {job.seed}"
         video = EpisodeVideo(env, out / f"{job.label}_seed{job.seed}.mp4",
-                             ViewConfig(width=w, height=h), title)  # fmt: skip
+                             ViewConfig(width=w, height=h, **env.view_camera), title)  # fmt: skip
     t0 = time.perf_counter()
     try:
         tr = run_episode(env, ctrl, job.seed,

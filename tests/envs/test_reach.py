@@ -166,3 +166,20 @@ def test_make_is_strict_about_options():
     e = make("reach", seed=0, images=False, success_pos=0.05, max_steps=10)
     assert e.cfg.success_pos == 0.05 and e.task.max_steps == 10
     e.close()
+
+
+def test_the_front_camera_looks_at_the_workspace():
+    from tactic.envs.reach import FRONT_CAMERA
+    from tactic.envs.scene import CameraConfig, camera_rotation
+
+    e = make("reach", seed=0, images=True, image_size=32)
+    e.reset()
+    T = e.camera.extrinsic(e.data)  # OpenCV camera frame -> base
+    pos, at = np.array(FRONT_CAMERA["pos"]), np.array(FRONT_CAMERA["lookat"])
+    np.testing.assert_allclose(T[:3, 3], pos, atol=1e-9)
+    np.testing.assert_allclose(T[:3, 2], (at - pos) / np.linalg.norm(at - pos), atol=1e-9)
+    assert T[2, 1] < 0 and abs(T[2, 0]) < 1e-9  # image down is down, image right horizontal
+    e.close()
+    # without lookat: straight down, image up along the base's +x (the Maze's camera)
+    R = camera_rotation(CameraConfig())
+    np.testing.assert_array_equal(R, np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]))
