@@ -22,7 +22,8 @@ def main(path: str) -> None:
         return float(v) if v not in ("", None) else float("nan")
 
     print(f"epoch {r['epoch']}, step {r['step']}")
-    print("| step k | latent MSE | copy-last | ratio | joint error (rad) | contact F1 @0.5 | contact AUROC |")
+    print("| step k | latent MSE | copy-last | ratio | joint error (rad) | contact F1 @0.5 "
+          "| contact AUROC |")
     print("|---|---|---|---|---|---|---|")
     for k in (1, 2, 4, 8):
         m, c = g(f"val/latent_mse_h{k}"), g(f"val/latent_mse_copy_h{k}")
@@ -30,7 +31,8 @@ def main(path: str) -> None:
               f"{g(f'val/contact_f1_h{k}'):.2f} | {g(f'val/contact_auroc_h{k}'):.2f} |")
     print(f"encoded: joint error {g('val/joint_err_enc'):.3f} rad, contact F1 "
           f"{g('val/contact_f1_enc'):.2f}, AUROC {g('val/contact_auroc_enc'):.2f}; "
-          f"best-threshold F1 {g('val/contact_f1_best'):.2f}, contact rate {g('val/contact_rate'):.4f}")
+          f"best-threshold F1 {g('val/contact_f1_best'):.2f}, "
+          f"contact rate {g('val/contact_rate'):.4f}")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ from tactic.robots import DEFAULT_ROBOT, ROBOTS, load_robot
 def test_registry_lists_known_robots():
     assert DEFAULT_ROBOT in ROBOTS
     assert load_robot().name == DEFAULT_ROBOT
-    with pytest.raises(KeyError, match=r"unknown robot 'ur5'; known robots: \['kinova3', 'panda'\]"):
+    known = r"unknown robot 'ur5'; known robots: \['kinova3', 'panda'\]"
+    with pytest.raises(KeyError, match=known):
         load_robot("ur5")
 
 
