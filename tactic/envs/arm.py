@@ -29,6 +29,8 @@ hook                        what the task supplies
 ``goal_marker()``           where pictures draw the goal (default: ``keys.GOAL_POS``)
 ``planning_scene()``        the props as the data collection's RRT checks them
                             (default: where they stand, all rigid)
+``view_camera``             class attribute: the third-person camera of pictures and
+                            videos (``ViewConfig`` fields; default: framed for the Maze)
 ==========================  ===========================================================
 
 Adding a task is a new module + one registration: subclass :class:`ArmEnv` (and

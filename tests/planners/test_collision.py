@@ -136,8 +136,8 @@ def test_save_load_round_trip_and_checks(tmp_path):
     (tmp_path / "empty.pt").write_bytes(b"")
     with pytest.raises(ValueError, match="empty"):
         load_self_collision(tmp_path / "empty.pt")
-    with pytest.raises(FileNotFoundError, match="panda"):
-        load_self_collision(robot="panda")  # nothing shipped for it
+    with pytest.raises(FileNotFoundError, match="ur5"):
+        load_self_collision(robot="ur5")  # nothing shipped for it
 
 
 def test_shipped_weights_found_through_the_environment_variable(tmp_path, monkeypatch):

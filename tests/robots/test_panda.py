@@ -137,6 +137,24 @@ def test_sim_layout_tiles_every_moving_link(panda, panda_scene):
         assert pad >= 0 and lay.links[pad] == lay.links[k]
 
 
+def test_the_shipped_self_collision_model_of_the_panda(panda):
+    """The TACTIC-K cost term of the Panda: its own checkpoint, against MuJoCo's labels."""
+    from tactic.models.self_collision import self_collision_labels
+    from tactic.planners.collision import load_self_collision
+
+    net = load_self_collision(robot="panda")
+    info = net.checkpoint_info
+    assert info["robot"] == "panda" and net.config.n_joints == 7
+    assert info["metrics"]["val"]["accuracy"] > 0.98
+    q = _random_q(panda, 200, seed=11)
+    true = self_collision_labels(panda, q)
+    with torch.no_grad():
+        pred = net(torch.as_tensor(q, dtype=torch.float32)).double().numpy()
+    assert np.mean((pred < 0) == (true < 0)) > 0.95
+    q_home = torch.tensor(panda.q_home, dtype=torch.float32)
+    assert net(q_home).item() > 0  # the rest posture is free
+
+
 @pytest.mark.slow
 def test_generator_reproduces_the_panda_layout(tmp_path):
     out = tmp_path / "layout.json"
