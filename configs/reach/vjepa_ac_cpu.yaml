@@ -6,8 +6,8 @@
 # at its seeded random initialisation (no pretraining: the released ViT-g takes ~5 s per frame
 # on one core here, scripts/vjepa_timing.py --released vitg). For the released weights add
 #   --model.init_args.encoder_path /path/to/vjepa2-vitg-fpc64-256 --model.init_args.crop_fraction 0.875
-# (an existing folder takes precedence over encoder_config; collect 256 px images for it;
-# docs/pretrained.md). Predictor: 4 blocks of width 64 (V-JEPA 2-AC: 24 of 1024), sized so
+# (a named folder takes precedence over encoder_config and must exist; collect 256 px images
+# for it; docs/pretrained.md). Predictor: 4 blocks of width 64 (V-JEPA 2-AC: 24 of 1024), sized so
 # that CEM plans on one core (scripts/vjepa_timing.py). Frames every 4th row (40 Hz rows ->
 # 10 Hz frames); a window of 8 + 16 rows holds 6 frames: 2 context frames, 4 predicted (the
 # planner's horizon). Loss: teacher forcing + 2-step

@@ -335,8 +335,8 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         encoder_path: a V-JEPA 2 folder in Hugging Face format (the released checkpoints,
             docs/pretrained.md). encoder_config: a ``VJEPA2Config`` dict
             (``VJEPA2Encoder.SMALL``: the CPU encoder at its seeded random initialisation);
-            filled in automatically so that a checkpoint rebuilds without the folder. The
-            folder is used when it exists, else the configuration.
+            filled in automatically so that a checkpoint rebuilds without the folder. A named
+            folder is used (and must exist); the configuration otherwise.
         encoder_seed: seed of a random initialisation. crop_fraction: see
             :func:`~tactic.models.vjepa.preprocess_frames`. normalize_latents: layer-norm the
             encoder tokens and the predictions (V-JEPA 2-AC's normalised representations).
@@ -389,21 +389,13 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         n_dof = infer_size(n_dof, "n_dof", action_mean, action_std)
         if frame_stride < 1:
             raise ValueError(f"frame_stride must be >= 1, got {frame_stride}")
-        path = Path(encoder_path).expanduser() if encoder_path else None
-        if path is not None and (path / "config.json").is_file():
-            encoder = VJEPA2Encoder(path, seed=encoder_seed, normalize=normalize_latents,
-                                    crop_fraction=crop_fraction)  # fmt: skip
-        elif encoder_config is not None:
-            if path is not None:
-                log.info("encoder folder %s not found: encoder rebuilt from encoder_config "
-                         "(its weights come from the checkpoint)", path)  # fmt: skip
-            encoder = VJEPA2Encoder(
-                config=encoder_config, seed=encoder_seed, normalize=normalize_latents,
-                crop_fraction=crop_fraction,
-            )  # fmt: skip
+        # a folder, when named, must exist (its own error says what to download): falling back
+        # to encoder_config would train on a random encoder without saying so
+        enc_kw = dict(seed=encoder_seed, normalize=normalize_latents, crop_fraction=crop_fraction)
+        if encoder_path:
+            encoder = VJEPA2Encoder(Path(encoder_path).expanduser(), **enc_kw)
         else:
-            # the folder's own error (what to download and where) when a path was given
-            encoder = VJEPA2Encoder(path, seed=encoder_seed)
+            encoder = VJEPA2Encoder(config=encoder_config, **enc_kw)
         self.save_hyperparameters()
         self.hparams.update(
             action_mean=action_mean, action_std=action_std, n_dof=n_dof,
@@ -473,6 +465,12 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         """
         overrides.setdefault("encoder_path", None)
         return load_checked(cls, path, map_location, _NON_ARCH, **overrides)
+
+    @classmethod
+    def from_config(cls, config: dict) -> VJEPA2AC:
+        """For :meth:`from_pretrained`: the encoder is rebuilt from its stored configuration
+        (its weights are in the folder), not from the folder it was first loaded from."""
+        return cls(**{**config, "encoder_path": None})
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         from tactic.models.world_model import CHECKPOINT_FORMAT

@@ -233,6 +233,9 @@ def test_checkpoint_and_pretrained_round_trips(dataset, tmp_path):
     # another structure is refused with the differing keys named
     with pytest.raises(ValueError, match="pred_dim"):
         VJEPA2AC.load(path, pred_dim=64)
+    # a named encoder folder must exist (no silent fall back to encoder_config)
+    with pytest.raises(FileNotFoundError, match="vjepa2-vitg"):
+        tiny_vjepa_ac(encoder_path=str(tmp_path / "missing"))
     d = m.save_pretrained(tmp_path / "pretrained")
     again = VJEPA2AC.from_pretrained(d)
     with torch.no_grad():
@@ -303,3 +306,28 @@ def test_trains_on_collected_episodes(collected, tmp_path, monkeypatch):
         "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
     ]  # fmt: skip
     assert main(argv) == 0
+
+
+def test_a_released_format_encoder_folder_trains_and_its_checkpoint_needs_no_folder(
+    dataset, tmp_path
+):
+    """encoder_path: a V-JEPA 2 folder in Hugging Face format (a tiny random one, the files of
+    the released checkpoints) is the frozen encoder; the checkpoint rebuilds without it."""
+    import shutil
+
+    from tactic.models.vjepa import VJEPA2Encoder
+    from tactic.testing.models import write_tiny_vjepa2
+
+    folder = write_tiny_vjepa2(tmp_path / "vjepa2-tiny", seed=5)
+    dm = _datamodule(dataset)
+    m = tiny_vjepa_ac(stats=dm.stats, encoder_path=str(folder), encoder_config=None)
+    rgb = torch.randint(0, 256, (3, 16, 16, 3), dtype=torch.uint8)
+    want = VJEPA2Encoder(folder).encode(rgb)
+    assert torch.equal(m.encode_frames(rgb), want)
+    trainer = quiet_trainer(max_steps=1, limit_val_batches=0)
+    trainer.fit(m, dm)
+    trainer.save_checkpoint(tmp_path / "ac.ckpt")
+    shutil.rmtree(folder)
+    back = VJEPA2AC.load(tmp_path / "ac.ckpt")
+    assert torch.equal(back.encode_frames(rgb), want)
+    assert back.hparams.encoder_config["hidden_size"] == 32
