@@ -202,3 +202,25 @@ def test_an_episode_on_the_maze(store, monkeypatch, name):
     assert torch.equal(acts[0], acts[1])  # held for one frame (stride 2), then replanned
     rollout = ctrl.mppi.model if "cem" in name else ctrl.mppi.planner.model
     assert rollout.z_goal is not None
+
+
+@pytest.mark.slow  # ~20 s: the eval CLI, a worker, a rendered task
+def test_tactic_eval_runs_a_vjepa_controller(store, tmp_path):
+    """``tactic eval --controller vjepa-cem-hybrid --world-model FILE`` on a real task: the
+    checkpoint option reaches the builder and its hash enters the episode's provenance."""
+    import csv
+    import json
+
+    from tactic.cli import main
+    from tactic.eval.provenance import sha256_file
+
+    ckpt = store / "maze" / "vjepa_ac_cpu.ckpt"
+    out = tmp_path / "run"
+    argv = ["eval", "--task", "maze", "--controller", "vjepa-cem-hybrid", "--episodes", "1",
+            "--max-steps", "2", "--world-model", str(ckpt), "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert len(rows) == 1 and rows[0]["controller"] == "vjepa-cem-hybrid"
+    assert "vjepa-cem-hybrid" in json.loads((out / "results.json").read_text())["controllers"]
+    recorded = " ".join(p.read_text() for p in out.rglob("*.json"))
+    assert sha256_file(ckpt) in recorded  # the checkpoint's hash is in the provenance
