@@ -3,7 +3,7 @@
 #   tactic fit --config configs/reach/vjepa_ac_cpu.yaml                 # data/reach
 #   tactic fit --config configs/reach/vjepa_ac_cpu.yaml --data.init_args.root /my/reach/data
 # Encoder: the V-JEPA 2 architecture at 64 px (4 x 4 patches of width 128, 4 layers), frozen
-# at its seeded random initialisation (no pretraining: the released ViT-g takes ~5 s per frame
+# at its seeded random initialisation (no pretraining: the released ViT-g takes 4.4 s per frame
 # on one core here, scripts/vjepa_timing.py --released vitg). For the released weights add
 #   --model.init_args.encoder_path /path/to/vjepa2-vitg-fpc64-256 --model.init_args.crop_fraction 0.875
 # (a named folder takes precedence over encoder_config and must exist; collect 256 px images
