@@ -1,11 +1,14 @@
 """Planners: STORM-style smooth sampling, contact-aware shaping and the safety projection,
-the MPPI planner, its rollout models and costs, and the declared interfaces.
+the MPPI planner, its rollout models and costs, CEM and the hybrid goal cost of pretrained
+world models, and the declared interfaces.
 
 Controllers by name: :func:`tactic.planners.controller.make_controller`.
 """
 
+from tactic.planners.cem import CEM, CEMConfig
 from tactic.planners.costs import KinematicCost, KinematicCostConfig
-from tactic.planners.interfaces import Controller, LatentRolloutModel, RolloutModel
+from tactic.planners.hybrid_goal import HybridGoalConfig, HybridGoalCost, with_kinematics
+from tactic.planners.interfaces import Controller, LatentRolloutModel, Planner, RolloutModel
 from tactic.planners.mppi import MPPI, MPPIConfig
 from tactic.planners.rollout import KinematicRollout
 from tactic.planners.sampling import HaltonSplineNoise, NoiseConfig, with_mean_particle
@@ -19,15 +22,20 @@ from tactic.planners.shaping import (
 )
 
 __all__ = [
+    "CEM",
     "MPPI",
+    "CEMConfig",
     "Controller",
     "HaltonSplineNoise",
+    "HybridGoalConfig",
+    "HybridGoalCost",
     "KinematicCost",
     "KinematicCostConfig",
     "KinematicRollout",
     "LatentRolloutModel",
     "MPPIConfig",
     "NoiseConfig",
+    "Planner",
     "RolloutModel",
     "ShapedPerturbations",
     "ShapingConfig",
@@ -35,5 +43,6 @@ __all__ = [
     "safety_projection",
     "shape_perturbations",
     "shaping_matrix",
+    "with_kinematics",
     "with_mean_particle",
 ]
