@@ -40,7 +40,10 @@ SHIPPED = {
     "world_model_notacnomask": "world_model_notacnomask.ckpt",
     "draft": "draft_cpu.ckpt",
     "value": "value_iql.ckpt",
+    "value_notac": "value_iql_notac.ckpt",
+    "value_notacnomask": "value_iql_notacnomask.ckpt",
     "self_collision_kinova3": "self_collision_kinova3.pt",
+    "self_collision_panda": "self_collision_panda.pt",
     "k_spr_maze": "k_spr_maze.json",
     "tdmpc2": "tdmpc2_maze.ckpt",
     "diffusion_policy": "diffusion_policy_maze.ckpt",
@@ -55,7 +58,16 @@ NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3", "vjepa_ac"})
 
 # roles trained on one task's data: with a task group they are searched in its subfolder only
 TASK_ROLES = frozenset(
-    {"world_model", "world_model_notac", "world_model_notacnomask", "draft", "value", "vjepa_ac"}
+    {
+        "world_model",
+        "world_model_notac",
+        "world_model_notacnomask",
+        "draft",
+        "value",
+        "value_notac",
+        "value_notacnomask",
+        "vjepa_ac",
+    }
 )
 
 
