@@ -140,8 +140,9 @@ def store(tmp_path_factory):
     trainer = quiet_trainer(max_steps=1, limit_val_batches=0)
     trainer.fit(model, dm)
     d = tmp_path_factory.mktemp("store")
-    (d / "maze").mkdir()
-    trainer.save_checkpoint(d / "maze" / "vjepa_ac_cpu.ckpt")
+    for group in ("maze", "reach"):  # both tasks' arms have 7 joints
+        (d / group).mkdir()
+        trainer.save_checkpoint(d / group / "vjepa_ac_cpu.ckpt")
     return d
 
 
@@ -160,8 +161,8 @@ def test_every_variant_is_registered_and_found_in_the_task_group(store, monkeypa
             assert (w_ee > 0) == name.endswith("hybrid")
             assert ctrl.mppi.cfg.n_execute == 2  # the first action held for one frame
     # a task whose group has no predictor is refused, naming where it looked
-    other = dataclasses.replace(task, checkpoints="reach")
-    with pytest.raises(FileNotFoundError, match="reach"):
+    other = dataclasses.replace(task, checkpoints="granular")
+    with pytest.raises(FileNotFoundError, match="granular"):
         make_controller("vjepa-cem", task=other)
     # the hybrid needs the goal end-effector position among the task's goal keys
     no_pos = dataclasses.replace(task, goal_keys=(keys.GOAL_Q,))
@@ -176,15 +177,25 @@ def test_every_variant_is_registered_and_found_in_the_task_group(store, monkeypa
         make_controller("vjepa-cem", task=task, mppi=None)
 
 
-@pytest.mark.parametrize("name", ["vjepa-cem-hybrid", "vjepa-mppi-hybrid"])
-def test_an_episode_on_the_maze(store, monkeypatch, name):
+@pytest.mark.parametrize(
+    "task, name",
+    [("maze", "vjepa-cem-hybrid"), ("maze", "vjepa-mppi-hybrid"), ("reach", "vjepa-cem-hybrid")],
+)
+def test_an_episode_on_a_task(store, monkeypatch, task, name):
     """A few control steps of the registered controller on a real task with images: the goal
     image comes from the task's goal observation, actions are finite and within limits."""
-    from tactic.envs import make
+    from tactic.envs import ENVS, make
     from tactic.eval.runner import run_episode
 
+    if task not in ENVS:
+        pytest.skip(f"task {task!r} is not registered")
     monkeypatch.setenv(ENV_VAR, str(store))
-    env = make("maze", seed=0, images=True, max_steps=5)
+    env = make(task, seed=0, images=True, max_steps=5)
+    robot = load_robot(env.task.robot, skin=env.task.skin)
+    td = env.reset()
+    # the goal position is the hand's at the goal configuration: the FK term vanishes there
+    p = robot.ee_pose(td.get(keys.GOAL_Q).double())[0]
+    assert float((p.float() - td.get(keys.GOAL_POS)).norm()) < 1e-5
     try:
         small = {"cem": CEMConfig(horizon=2, n_samples=16, iterations=2, n_execute=2)}
         if "mppi" in name:
@@ -197,7 +208,7 @@ def test_an_episode_on_the_maze(store, monkeypatch, name):
         env.close()
     acts = torch.tensor(tr.arrays()["actions"])
     assert tr.steps == 5 and torch.isfinite(acts).all()
-    limit = load_robot("kinova3").qd_max.float()
+    limit = robot.qd_max.float()
     assert (acts.abs() <= limit + 1e-5).all()
     assert torch.equal(acts[0], acts[1])  # held for one frame (stride 2), then replanned
     rollout = ctrl.mppi.model if "cem" in name else ctrl.mppi.planner.model
