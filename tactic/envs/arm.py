@@ -115,6 +115,27 @@ class ArmConfig:
     f_min: float = 2.0  # N, f_min: active-contact threshold (mask disks, shaping)
 
 
+
+class PoseGoalMixin:
+    """Goal entries of a task whose goal is an end-effector pose reached at a joint
+    configuration: ``goal_pos`` (3,) m, ``goal_rot`` (3, 3) and ``goal_q`` (n,) rad, set by
+    the task at reset (the Maze, Reach)."""
+
+    def goal_spec(self) -> dict:
+        f32 = torch.float32
+        return {
+            keys.GOAL_POS: Unbounded(shape=(3,), dtype=f32),
+            keys.GOAL_QUAT: Unbounded(shape=(4,), dtype=f32),
+            keys.GOAL_Q: Unbounded(shape=(self.robot.n_dof,), dtype=f32),
+        }
+
+    def goal_entries(self) -> dict:
+        return {
+            keys.GOAL_POS: self.goal_pos,
+            keys.GOAL_QUAT: mat_to_quat(self.goal_rot),
+            keys.GOAL_Q: self.goal_q,
+        }
+
 class ArmEnv(EnvBase):
     """An arm with a skin in a MuJoCo scene, producing the keys of :mod:`tactic.keys`.
 

@@ -47,12 +47,10 @@ from dataclasses import dataclass, field, fields
 import mujoco
 import numpy as np
 import torch
-from torchrl.data import Unbounded
 
-from tactic import keys
-from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PlanningScene
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PlanningScene, PoseGoalMixin
 from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
-from tactic.geometry import mat_to_quat, rotation_angle
+from tactic.geometry import rotation_angle
 from tactic.robots import Robot
 
 _D = math.pi / 180
@@ -166,7 +164,7 @@ def pole_geoms(model: mujoco.MjModel, n_poles: int) -> np.ndarray:
     return np.array([model.geom(f"{POLE_PREFIX}{i}_geom").id for i in range(n_poles)])
 
 
-class MazeEnv(ArmEnv):
+class MazeEnv(PoseGoalMixin, ArmEnv):
     """3D Maze as a torchrl environment producing the keys of :mod:`tactic.keys`.
 
     Args:
@@ -440,21 +438,6 @@ class MazeEnv(ArmEnv):
         self.data.mocap_pos[self.ix.pole_mocap[self.dynamic_poles]] = pos
 
     # ------------------------------------------------------------------ goal hooks
-    def goal_spec(self) -> dict:
-        f32 = torch.float32
-        return {
-            keys.GOAL_POS: Unbounded(shape=(3,), dtype=f32),
-            keys.GOAL_QUAT: Unbounded(shape=(4,), dtype=f32),
-            keys.GOAL_Q: Unbounded(shape=(self.robot.n_dof,), dtype=f32),
-        }
-
-    def goal_entries(self) -> dict:
-        return {
-            keys.GOAL_POS: self.goal_pos,
-            keys.GOAL_QUAT: mat_to_quat(self.goal_rot),
-            keys.GOAL_Q: self.goal_q,
-        }
-
     def goal_error(self) -> tuple[float, float]:
         """(position error m, rotation error rad) of the end-effector to the target."""
         p, R = self.ee_pose()

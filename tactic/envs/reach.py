@@ -48,10 +48,8 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 import torch
-from torchrl.data import Unbounded
 
-from tactic import keys
-from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PoseGoalMixin
 from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
 from tactic.geometry import mat_to_quat
 from tactic.robots import Robot
@@ -255,7 +253,7 @@ class ReachIndex(ArmIndex):
     target_site: int
 
 
-class ReachEnv(ArmEnv):
+class ReachEnv(PoseGoalMixin, ArmEnv):
     """Tabletop Reach as a torchrl environment producing the keys of :mod:`tactic.keys`.
 
     Args:
@@ -527,21 +525,6 @@ class ReachEnv(ArmEnv):
         self.model.site_quat[self.ix.target_site] = mat_to_quat(self.goal_rot)
 
     # ------------------------------------------------------------------ goal hooks
-    def goal_spec(self) -> dict:
-        f32 = torch.float32
-        return {
-            keys.GOAL_POS: Unbounded(shape=(3,), dtype=f32),
-            keys.GOAL_QUAT: Unbounded(shape=(4,), dtype=f32),
-            keys.GOAL_Q: Unbounded(shape=(self.robot.n_dof,), dtype=f32),
-        }
-
-    def goal_entries(self) -> dict:
-        return {
-            keys.GOAL_POS: self.goal_pos,
-            keys.GOAL_QUAT: mat_to_quat(self.goal_rot),
-            keys.GOAL_Q: self.goal_q,
-        }
-
     def cube_position(self) -> np.ndarray:
         """The cube's centre (3,) m in the simulator's current state."""
         return self.data.geom_xpos[self.ix.cube_geom].copy()
