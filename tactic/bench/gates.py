@@ -526,6 +526,93 @@ def cost_influence(
     return out
 
 
+@torch.no_grad()
+def weight_sweep(
+    scores: Sequence[dict[str, torch.Tensor]],
+    outcomes: Sequence[dict],
+    grid: dict[str, Sequence[float]],
+    temperature: float,
+    normalize: bool = True,
+    fidelity: str = "full",
+    force_slack: float = 1.1,
+) -> dict:
+    """Offline tuning of cost-term weights on recorded states with replayed outcomes.
+
+    Each grid point multiplies the named terms of J (``goal``, ``value``, ... as in
+    :attr:`PlanningState.scores`, already weighted by the planner's current settings) by
+    its factors: ``J' = J + sum_k (m_k - 1) J_k``. On the replayed candidates of each state
+    the MPPI weights of J' give the planner's expected outcome; its *goal regret* is
+    ``E_w[goal_dist] - min goal_dist`` (m: how far the weighted choice is from the best
+    replayed candidate). The chosen point has the lowest mean regret among those whose
+    expected peak force stays within ``force_slack`` times the current settings' (all
+    factors 1), so a weight cannot buy reach with contact force.
+
+    Only the replayed candidates enter the softmax: replay all of them (``--candidates``
+    = the planner's N) for the planner's exact weighting.
+
+    Returns:
+        ``{"points": [{factors, goal_regret, max_force, spearman_goal}...], "current": ...,
+        "best": ..., "uniform_regret": ..., "states": n}``.
+    """
+    import itertools
+
+    from tactic.planners.mppi import mppi_weights
+
+    head = f"{fidelity}/"
+    names = list(grid)
+    missing = [k for k in names if head + k not in scores[0]]
+    if missing:
+        known = sorted(k[len(head) :] for k in scores[0] if k.startswith(head))
+        raise KeyError(f"no cost term {missing} to sweep; the planner's terms: {known}")
+    states = []
+    for sc, o in zip(scores, outcomes, strict=True):
+        idx = o["idx"]
+        states.append(
+            (
+                sc[head + "total"][idx].double(),
+                {k: sc[head + k][idx].double() for k in names},
+                torch.as_tensor(o["goal_dist"], dtype=torch.float64),
+                torch.as_tensor(o["max_force"], dtype=torch.float64),
+            )
+        )
+    uniform = float(np.mean([float(g.mean() - g.min()) for _, _, g, _ in states]))
+    points = []
+    for factors in itertools.product(*(grid[k] for k in names)):
+        f = dict(zip(names, (float(x) for x in factors), strict=True))
+        regret, force, rho = [], [], []
+        for total, parts, goal, fmax in states:
+            j = total + sum((f[k] - 1.0) * parts[k] for k in names)
+            w = mppi_weights(j, temperature, normalize)
+            regret.append(float(w @ goal - goal.min()))
+            force.append(float(w @ fmax))
+            rho.append(spearman(j.numpy(), goal.numpy()))
+        points.append(
+            {
+                "factors": f,
+                "goal_regret": summarize(regret),
+                "max_force": float(np.mean(force)),
+                "spearman_goal": summarize(rho),
+            }
+        )
+    current = (
+        next(p for p in points if all(v == 1.0 for v in p["factors"].values()))
+        if all(1.0 in grid[k] for k in names)
+        else None
+    )
+    limit = force_slack * current["max_force"] if current else float("inf")
+    allowed = [p for p in points if p["max_force"] <= limit] or points
+    best = min(allowed, key=lambda p: p["goal_regret"]["mean"])
+    return {
+        "states": len(states),
+        "replayed_per_state": int(np.mean([len(o["idx"]) for o in outcomes])),
+        "force_slack": force_slack,
+        "uniform_regret": uniform,
+        "current": current,
+        "best": best,
+        "points": points,
+    }
+
+
 def bench_gates(
     controller: str = "tactic",
     task: str = "maze-v0",
@@ -535,6 +622,7 @@ def bench_gates(
     every: int = 2,
     image_size: int = 64,
     progress: bool = True,
+    sweep: dict[str, Sequence[float]] | None = None,
     **controller_options,
 ) -> dict:
     """The gates of ``controller``'s model on ``task`` (see the module docstring).
@@ -546,6 +634,7 @@ def bench_gates(
         candidates: candidates per state replayed in the simulator (of the planner's N); 0
             replays none (no ranking signal; the sensitivity, errors and influence remain).
         every: record every ``every``-th control step.
+        sweep: term -> weight factors for :func:`weight_sweep` (needs replayed candidates).
         controller_options: passed to :func:`~tactic.planners.controller.make_controller`
             (e.g. ``world_model=`` a checkpoint).
     """
@@ -589,14 +678,20 @@ def bench_gates(
     }
     if candidates:
         res["ranking"] = ranking_signal([s.scores for s in recorded], outcomes)
+        if sweep:
+            res["weight_sweep"] = weight_sweep(
+                [s.scores for s in recorded],
+                outcomes,
+                sweep,
+                mppi.cfg.temperature,
+                mppi.cfg.normalize_costs,
+            )
         res["outcome_spread"] = {
             k: float(np.mean([o[k].std() for o in outcomes])) for k in ("goal_dist", "max_force")
         }
     if is_latent(mppi.model):
         z = torch.stack([z for ep in episodes for z in ep.latents])  # (T, d_z)
-        res["modality_variance"] = modality_variance(
-            z, latent_segments(mppi.model.world.encoder)
-        )
+        res["modality_variance"] = modality_variance(z, latent_segments(mppi.model.world.encoder))
         errors = horizon_errors(ctrl, episodes)
         res["errors"] = errors
         res["sensitivity"] = sensitivity(recorded, errors)

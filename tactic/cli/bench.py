@@ -7,6 +7,8 @@ tactic bench planner               # TACTIC-K planning step, and peers side by s
 tactic bench controller --controller tactic --all-full
 tactic bench world-model-gates     # can the world model help the planner? (docs/world_model.md)
 tactic bench world-model-gates --controller tactic-notac --seeds 0 1 --states 40
+tactic bench world-model-gates --task maze --seeds 100 101 102 103 104 --candidates 100 \
+    --sweep goal=0,0.5,1,2,4 --sweep value=0,1,3,10        # tune weights on non-test seeds
 tactic bench goal-scale --world-model CKPT --data ROOT --write   # c_goal in m^2
 """
 
@@ -86,6 +88,14 @@ def main(argv: list[str] | None = None) -> int:
         "influence and the model's sensitivity remain)",
     )
     g.add_argument("--every", type=positive_int, default=2, help="record every k-th step")
+    g.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="TERM=F1,F2,...",
+        help="tune cost weights offline: factors on a term of J (goal, value, ...), grid over "
+        "every --sweep given; scored on the replayed candidates (docs/world_model.md)",
+    )
     g.add_argument("--image-size", type=positive_int, default=64)
     g.add_argument("--no-progress", action="store_true")
     add_checkpoint_options(g)
@@ -191,6 +201,17 @@ def _gates(p: VerbParser, args) -> dict:
     from tactic.bench.gates import bench_gates
 
     kw = _controller_checkpoints(p, args)
+    sweep = {}
+    for item in args.sweep:
+        term, _, values = item.partition("=")
+        try:
+            sweep[term.strip()] = [float(v) for v in values.split(",")]
+        except ValueError:
+            p.error(f"--sweep takes TERM=F1,F2,... (numbers), got {item!r}")
+        if not term.strip() or not sweep[term.strip()]:
+            p.error(f"--sweep takes TERM=F1,F2,..., got {item!r}")
+    if sweep and not args.candidates:
+        p.error("--sweep scores replayed candidates: give --candidates > 0")
     with checkpoint_dir(args.checkpoints):
         return bench_gates(
             args.controller,
@@ -201,5 +222,6 @@ def _gates(p: VerbParser, args) -> dict:
             every=args.every,
             image_size=args.image_size,
             progress=not args.no_progress,
+            sweep=sweep or None,
             **kw,
         )
