@@ -43,6 +43,10 @@ GOAL = "goal"
 GOAL_POS = (GOAL, "ee_pos")  # float32 (3,), target end-effector position, m
 GOAL_QUAT = (GOAL, "ee_quat")  # float32 (4,), target end-effector orientation (w, x, y, z)
 GOAL_Q = (GOAL, "q")  # float32 (n,), a joint configuration reaching the target (IK)
+# a goal that is a path (Bed Bathing): the points to wipe and which of them are done; the
+# entries above then hold the active point's target (the subgoal being followed)
+GOAL_WIPE_POINTS = (GOAL, "wipe_points")  # float32 (K, 3) points on the skin, m
+GOAL_WIPE_DONE = (GOAL, "wipe_done")  # float32 (K,), 1 where a point has been wiped
 
 # action
 ACTION = "action"  # float32 (n,), commanded joint velocity in rad/s
@@ -59,6 +63,11 @@ FORCE_VIOLATION = (INFO, "force_violation")  # bool (1,), any taxel above F_safe
 ACTION_CLIPPED = (INFO, "action_clipped")  # bool (1,), the command was clipped to limits
 GOAL_DIST = (INFO, "goal_distance")  # float32 (1,), end-effector distance to goal, m
 UNSENSED_FORCE = (INFO, "unsensed_force")  # float32 (1,), contact force on uncovered regions, N
+# a task with a person (Bed Bathing): what the robot does to them
+WIPE_COVERAGE = (INFO, "wipe_coverage")  # float32 (1,), fraction of the wipe points wiped
+TOOL_FORCE = (INFO, "tool_force")  # float32 (1,), normal force of the tool on the wiped limb, N
+PERSON_FORCE = (INFO, "person_force")  # float32 (1,), largest push of one robot body on them, N
+PERSON_FORCE_VIOLATION = (INFO, "person_force_violation")  # bool (1,), PERSON_FORCE above F_safe
 
 # per-step quantities the planner computes once and shares with rollout models (they are
 # written to a shallow copy of the state; a model that does not know them ignores them)

@@ -174,7 +174,7 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
         write_summary,
     )
     from tactic.eval.pool import Interrupted, stop_on_signals
-    from tactic.eval.report import markdown_table
+    from tactic.eval.report import markdown_table, person_table
     from tactic.eval.runner import run_jobs
 
     if args.threads:
@@ -231,6 +231,8 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     if interrupted is None and args.rerun:
         _rerun_episodes(runs, missing, seeds, Path(args.rerun), args.max_steps, ckpts)
     print(markdown_table(summary))
+    if person_table(summary):  # a task with a person: the wipe and the forces on them
+        print("\n" + person_table(summary))
     if args.suite:
         from tactic.eval.files import write_text_atomic
         from tactic.eval.suites import suite_report

@@ -1,20 +1,22 @@
 """RRT-Connect in joint space against MuJoCo collision checking, with bounded contact.
 
 Feasible start/goal pairs for data collection (paper, "Data and Training Protocol") come from
-this planner. It checks configurations on a private copy of a Maze environment's model and
+this planner. It checks configurations on a private copy of a task environment's model and
 data (the environment's own simulator state is never touched), with the current layout's
-poles standing upright.
+props at rest. What may be pressed, and how hard it pushes back, is the task's
+(:meth:`~tactic.envs.arm.ArmEnv.planning_contacts`): the Maze's poles, Bed Bathing's person.
 
 Two validity modes (:class:`RRTConfig` ``mode``):
 
 - ``"free"``: no contact at all. Any arm-pole, arm-floor or arm-arm (self) penetration makes a
   configuration invalid.
-- ``"contact"``: whole-arm contact with the poles is permitted within a force bound. A Maze
-  pole is hinged at the floor with a torsional spring of stiffness ``kappa`` (N m/rad); pushed
-  at height ``h`` by ``delta`` metres it exerts about ``F = kappa * delta / h**2`` Newtons.
-  A pole contact is accepted while ``F <= f_bound`` and ``delta <= pen_max`` (deeper
-  overlaps would mean the link has passed through the pole rather than bent it). The floor
-  and self-collisions stay forbidden.
+- ``"contact"``: whole-arm contact with the pressable props is permitted within a force
+  bound. A Maze pole is hinged at the floor with a torsional spring of stiffness ``kappa``
+  (N m/rad); pushed at height ``h`` by ``delta`` metres it exerts about
+  ``F = kappa * delta / h**2`` Newtons; a prop on a linear spring (Bed Bathing's person,
+  ``k`` N/m) ``F = k * delta``. A contact is accepted while ``F <= f_bound`` and
+  ``delta <= pen_max`` (deeper overlaps would mean the link has passed through the prop
+  rather than pushed it). Other props, the floor and self-collisions stay forbidden.
 
 The static penetration of an upright pole is only a proxy for the force the compliant pole
 exerts when the arm actually bends it, which is why the data collection tracks the resulting
@@ -92,10 +94,11 @@ class PlanResult:
 
 
 class CollisionChecker:
-    """Validity of arm configurations on a private copy of a Maze env's model and data.
+    """Validity of arm configurations on a private copy of a task env's model and data.
 
     Args:
-        env: a reset :class:`~tactic.envs.maze.MazeEnv` (its layout's poles are used, upright).
+        env: a reset :class:`~tactic.envs.arm.ArmEnv` task (its layout's props are used at
+            rest, as :meth:`~tactic.envs.arm.ArmEnv.planning_contacts` gives them).
         cfg: validity mode and bounds.
     """
 
@@ -114,12 +117,17 @@ class CollisionChecker:
         m.body_conaffinity[robot_bodies] |= 4
         self.model, self.data = m, mujoco.MjData(m)
         self.qpos_adr = np.asarray(ix.robot_qpos)
-        self.data.mocap_pos[ix.pole_mocap] = env.layout["poles"]
+        props = env.planning_contacts()
+        self.data.mocap_pos[:] = props.mocap_pos
+        self.data.mocap_quat[:] = props.mocap_quat
         self._is_robot = np.zeros(m.nbody, bool)
         self._is_robot[robot_bodies] = True
+        # pressable props ("pole" contacts, for the Maze's name) and their stiffness
         self._is_pole = np.zeros(m.ngeom, bool)
-        self._is_pole[np.asarray(ix.pole_geoms)] = True
-        self.kappa = float(env.cfg.scene.pole_stiffness)
+        self._is_pole[np.asarray(props.geoms, dtype=np.int64)] = True
+        self._stiffness = np.zeros(m.ngeom)
+        self._stiffness[np.asarray(props.geoms, dtype=np.int64)] = props.stiffness
+        self._hinged = props.hinged
         # arm-arm body pairs overlapping at the zero configuration are part of the model's
         # hull design (e.g. base and shoulder), not self-collisions
         self._self_ok: set[tuple[int, int]] = set()
@@ -146,14 +154,17 @@ class CollisionChecker:
                 kind = "other"
             if kind in kinds:
                 if kind == "pole":
-                    out.append((b1, b2, kind, -float(c.dist), float(c.pos[2])))
+                    g = g1 if self._is_pole[g1] else g2
+                    out.append((b1, b2, kind, -float(c.dist), float(c.pos[2]), g))
                 else:
                     out.append((min(b1, b2), max(b1, b2), kind))
         return out
 
-    def pole_force(self, pen: float, height: float) -> float:
-        """Estimated force (N) of an upright pole overlapped by ``pen`` m at ``height`` m."""
-        return self.kappa * pen / max(height, self.cfg.h_min) ** 2
+    def pole_force(self, pen: float, height: float, geom: int) -> float:
+        """Estimated force (N) of pressable prop ``geom`` overlapped by ``pen`` m at contact
+        height ``height`` m (a hinged pole's lever; unused for a linear spring)."""
+        k = self._stiffness[geom]
+        return k * pen / max(height, self.cfg.h_min) ** 2 if self._hinged else k * pen
 
     def valid(self, q: np.ndarray) -> bool:
         """Whether configuration ``q`` (n_dof,) rad is acceptable in the configured mode."""
@@ -166,12 +177,12 @@ class CollisionChecker:
             elif kind == "other":
                 return False
             else:
-                pen, h = c[3], c[4]
+                pen, h, g = c[3], c[4], c[5]
                 if pen <= 0:
                     continue
                 if self.cfg.mode == "free":
                     return False
-                if pen > self.cfg.pen_max or self.pole_force(pen, h) > self.cfg.f_bound:
+                if pen > self.cfg.pen_max or self.pole_force(pen, h, g) > self.cfg.f_bound:
                     return False
         return True
 
@@ -364,13 +375,17 @@ def repair(
 
 
 def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
-    """Plan from the current layout's ``q_start`` to its goal in a reset Maze env.
+    """Plan from the current layout's ``q_start`` to its goal in a reset task env.
 
     Endpoints are repaired first (:func:`repair`): the goal is a task-space pose, so an
     invalid ``q_goal`` may be replaced by a valid configuration whose end-effector stays within
     ``goal_pos_tol`` / ``goal_rot_tol`` of the target; an invalid start by a valid neighbour
     (the path then begins at the true ``q_start``: leaving the initial overlap is the
     first segment). The environment's simulator state is not modified.
+
+    A layout whose goal is a sequence (``"q_subgoals"`` (G, n_dof), the first being
+    ``"q_goal"``: Bed Bathing's wipe path) gets a path that goes on through the others; the
+    task made those steps (the wipe, in contact by design), so they are not checked.
     """
     import torch
 
@@ -411,6 +426,9 @@ def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
         res.seconds = time.perf_counter() - t0
         if res.path is not None and s is not q_s:
             res.path = np.concatenate([q_s[None], res.path])
+        more = env.layout.get("q_subgoals")
+        if res.path is not None and more is not None and len(more) > 1:
+            res.path = np.concatenate([res.path, np.asarray(more, float)[1:]])
     res.start_repaired = s is not q_s
     res.goal_repaired = g is not q_g
     res.info["mode"] = cfg.mode

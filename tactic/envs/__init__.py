@@ -9,6 +9,7 @@ from __future__ import annotations
 from torchrl.envs import EnvBase
 
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.bed_bathing import BedBathingConfig, BedBathingEnv  # registers "bed-bathing"
 from tactic.envs.maze import MazeConfig, MazeEnv, make_maze  # registers "maze", "maze-dynamic"
 from tactic.envs.task import TaskSpec
 
@@ -23,4 +24,15 @@ def make(name: str, /, **kwargs) -> EnvBase:
     return ENVS.make(name, **kwargs)
 
 
-__all__ = ["ENVS", "ArmConfig", "ArmEnv", "MazeConfig", "MazeEnv", "TaskSpec", "make", "make_maze"]
+__all__ = [
+    "ENVS",
+    "ArmConfig",
+    "ArmEnv",
+    "BedBathingConfig",
+    "BedBathingEnv",
+    "MazeConfig",
+    "MazeEnv",
+    "TaskSpec",
+    "make",
+    "make_maze",
+]

@@ -21,6 +21,14 @@ hook                        what the task supplies
 ``apply_initial_state``     place the props and set the goal (before the arm is placed)
 ``start_episode(rng)``      anything drawn after the arm is placed (default: nothing)
 ``update_props(t)``         move props before each physics step at time t s (default: none)
+``after_step()``            bookkeeping on the new state after a step's physics, before the
+                            observation (default: none; Bed Bathing's wipe coverage)
+``tool_contacts(model)``    ``(tool bodies, geoms)``: a tool the arm carries, part of the
+                            arm, whose contacts with those geoms are the task's signal, not
+                            skin readings (default: none)
+``info_spec()``             ``{key: spec}`` of task entries under ``keys.INFO`` (default none)
+``info_entries()``          ``{key: array}``, their current values, same keys
+``planning_contacts()``     the props a joint-space planner may press (default: none)
 ``goal_spec()``             ``{key: spec}`` of the goal entries (keys under ``keys.GOAL``)
 ``goal_entries()``          ``{key: array}``, the current goal, same keys
 ``evaluate()``              ``(success, goal distance m)`` of the current state
@@ -62,7 +70,7 @@ from tactic.envs.control import ImpedanceConfig, JointImpedance
 from tactic.envs.proximity import ProximityConfig, proximity_mask, radius_for_resolution
 from tactic.envs.scene import ArmIndex, SceneConfig, build_arm_spec, index_arm
 from tactic.envs.skin import Skin, SkinConfig
-from tactic.envs.task import TaskSpec
+from tactic.envs.task import PlanningContacts, TaskSpec
 from tactic.geometry import mat_to_quat
 from tactic.registry import Registry
 from tactic.robots import DEFAULT_ROBOT, Robot, load_robot
@@ -142,7 +150,8 @@ class ArmEnv(EnvBase):
             raise ValueError("control_dt must be a multiple of the physics timestep")
         torque_limit = self.model.actuator_ctrlrange[ix.actuators, 1]
         self.controller = JointImpedance.for_robot(cfg.control, self.robot, torque_limit)
-        self.skin = Skin(self.model, self.robot, ix.robot_bodies, cfg.skin)
+        tools = self.tool_contacts(self.model)
+        self.skin = Skin(self.model, self.robot, ix.robot_bodies, cfg.skin, tool_contacts=tools)
         self.qd_max = self.robot.qd_max.numpy().copy()
         self.camera = None
         if cfg.images:
@@ -185,6 +194,33 @@ class ArmEnv(EnvBase):
 
     def update_props(self, t: float) -> None:
         """Move props before the physics step at episode time ``t`` s (dynamic scenes)."""
+
+    def after_step(self) -> None:
+        """Task bookkeeping on the state a step's physics produced, before it is observed."""
+
+    def tool_contacts(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(tool body ids, geom ids)``: the contacts of a tool on the arm with those geoms
+        are the task's, which the skin does not read (default: None, no tool)."""
+        return None
+
+    def info_spec(self) -> dict[tuple[str, str], TensorSpec]:
+        """Specs of the task's own per-step entries, keyed by full keys under ``keys.INFO``."""
+        return {}
+
+    def info_entries(self) -> dict[tuple[str, str], Any]:
+        """The task's per-step entries (same keys as :meth:`info_spec`), array-likes."""
+        return {}
+
+    def planning_contacts(self) -> PlanningContacts:
+        """The props of the current layout a joint-space planner may press (default: none,
+        every prop is an obstacle), and the props' mocap poses at rest."""
+        return PlanningContacts(
+            geoms=np.zeros(0, dtype=np.int64),
+            stiffness=np.zeros(0),
+            hinged=False,
+            mocap_pos=self.data.mocap_pos.copy(),
+            mocap_quat=self.data.mocap_quat.copy(),
+        )
 
     def goal_spec(self) -> dict[tuple[str, str], TensorSpec]:
         """Specs of the goal entries, keyed by full keys under ``keys.GOAL``."""
@@ -254,8 +290,10 @@ class ArmEnv(EnvBase):
                 keys.ACTION_CLIPPED[1]: flag.clone(),
                 keys.GOAL_DIST[1]: Unbounded(shape=(1,), dtype=f32),
                 keys.UNSENSED_FORCE[1]: Unbounded(shape=(1,), dtype=f32),
+                **_under(keys.INFO, self.info_spec()),
             }
         )
+        self._info_dtypes = {k: s.dtype for k, s in self.info_spec().items()}
         self.observation_spec = Composite(parts)
         qd = torch.as_tensor(self.qd_max, dtype=f32)
         self.action_spec = Bounded(-qd, qd, shape=(n,), dtype=f32)
@@ -320,6 +358,7 @@ class ArmEnv(EnvBase):
             mujoco.mj_step(m, d)
             self._time += dt
         self._steps += 1
+        self.after_step()
         td = self._observe(clipped=clipped)
         success = bool(td.get(keys.SUCCESS).item())
         truncated = self._steps >= self.cfg.max_steps and not success
@@ -364,6 +403,8 @@ class ArmEnv(EnvBase):
             keys.GOAL_DIST[1]: t([dist]),
             keys.UNSENSED_FORCE[1]: t([self.skin.unsensed]),
         }
+        for k, v in self.info_entries().items():
+            parts[keys.INFO][k[1]] = t(v, self._info_dtypes[k])
         return TensorDict(parts, batch_size=[], device=self.device)
 
     def _observe_images(self, forces: np.ndarray, t) -> dict[str, torch.Tensor]:
@@ -447,10 +488,15 @@ class ArmEnv(EnvBase):
 
 def _under_goal(entries: dict) -> dict:
     """``{(GOAL, name): x}`` -> ``{name: x}``; every key must sit directly under ``keys.GOAL``."""
+    return _under(keys.GOAL, entries)
+
+
+def _under(root: str, entries: dict) -> dict:
+    """``{(root, name): x}`` -> ``{name: x}``; every key must sit directly under ``root``."""
     out = {}
     for k, v in entries.items():
-        if not (isinstance(k, tuple) and len(k) == 2 and k[0] == keys.GOAL):
-            raise ValueError(f"goal keys must be ({keys.GOAL!r}, name), got {k!r}")
+        if not (isinstance(k, tuple) and len(k) == 2 and k[0] == root):
+            raise ValueError(f"{root} keys must be ({root!r}, name), got {k!r}")
         out[k[1]] = v
     return out
 

@@ -52,6 +52,7 @@ from torchrl.data import Unbounded
 from tactic import keys
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
 from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
+from tactic.envs.task import PlanningContacts
 from tactic.geometry import mat_to_quat, rotation_angle
 from tactic.robots import Robot
 
@@ -244,6 +245,20 @@ class MazeEnv(ArmEnv):
             pole_geoms=pole_geoms(model, n),
             pole_joints=np.array(hinges, dtype=int),
             goal_site=model.site(GOAL_SITE).id,
+        )
+
+    def planning_contacts(self) -> PlanningContacts:
+        """The poles may be pressed (hinged, of the scene's ``pole_stiffness``), upright at
+        the layout's bases."""
+        pos = self.data.mocap_pos.copy()
+        pos[self.ix.pole_mocap] = self.layout["poles"]
+        geoms = np.asarray(self.ix.pole_geoms)
+        return PlanningContacts(
+            geoms=geoms,
+            stiffness=np.full(len(geoms), float(self.cfg.scene.pole_stiffness)),
+            hinged=True,
+            mocap_pos=pos,
+            mocap_quat=self.data.mocap_quat.copy(),
         )
 
     # ------------------------------------------------------------------ layout

@@ -73,6 +73,11 @@ class Skin:
         robot_bodies: body ids that belong to the arm (contacts between two arm bodies are
             ignored; contacts with anything else are sensed).
         cfg: attribution tolerances and sensor realism.
+        tool_contacts: ``(tool bodies, geoms)``: the contacts between a tool the arm carries
+            (a sponge on the hand) and those scene geoms (the person it wipes) are the task's
+            signal, not skin readings: the skin neither senses them nor counts them as
+            unsensed (nor in :attr:`body_force`). The tool's other contacts (bumping the bed)
+            are unsensed contacts like any other on a link no pad covers.
 
     Attributes:
         is_robot: (nbody,) bool, which bodies of ``model`` belong to the arm.
@@ -80,7 +85,12 @@ class Skin:
     """
 
     def __init__(
-        self, model: mujoco.MjModel, robot: Robot, robot_bodies: np.ndarray, cfg: SkinConfig
+        self,
+        model: mujoco.MjModel,
+        robot: Robot,
+        robot_bodies: np.ndarray,
+        cfg: SkinConfig,
+        tool_contacts: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         self.cfg = cfg
         lay = robot.layout
@@ -92,6 +102,11 @@ class Skin:
         self.half = np.array(lay.pad_size) / 2
         self.is_robot = np.zeros(model.nbody, bool)
         self.is_robot[robot_bodies] = True
+        self.is_tool = np.zeros(model.nbody, bool)  # (nbody,) a tool's bodies
+        self.is_tool_target = np.zeros(model.ngeom, bool)  # (ngeom,) what the tool works on
+        if tool_contacts is not None:
+            self.is_tool[np.asarray(tool_contacts[0], dtype=np.int64)] = True
+            self.is_tool_target[np.asarray(tool_contacts[1], dtype=np.int64)] = True
         self._pads_of_body = {int(b): np.flatnonzero(self.body == b) for b in np.unique(self.body)}
         self.filter = ForceFilter(self.n, cfg.median_window, cfg.lowpass_alpha)
         self._offset = np.zeros(self.n)
@@ -139,9 +154,11 @@ class Skin:
             r1, r2 = self.is_robot[b1], self.is_robot[b2]
             if r1 == r2:  # arm-arm or scene-scene
                 continue
+            body = b1 if r1 else b2
+            if self._task_contact(con, body):
+                continue
             mujoco.mj_contactForce(model, data, i, self._force6)
             fn = abs(self._force6[0])
-            body = b1 if r1 else b2
             k = self.attribute(body, con.pos, data)
             if k >= 0:
                 forces[k] += fn
@@ -153,8 +170,9 @@ class Skin:
     def contacts(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every arm-vs-world contact: position (K, 3) m, normal force (K,) N and the pad it
-        is attributed to (K,), -1 for a contact on a link no pad covers (for pictures)."""
+        """Every arm-vs-world contact (a tool's on its target excepted): position (K, 3) m,
+        normal force (K,) N and the pad it is attributed to (K,), -1 for a contact on a link no
+        pad covers (for pictures)."""
         pos, force, pad = [], [], []
         for i in range(data.ncon):
             con = data.contact[i]
@@ -162,7 +180,7 @@ class Skin:
                 continue
             b1, b2 = model.geom_bodyid[con.geom1], model.geom_bodyid[con.geom2]
             r1, r2 = self.is_robot[b1], self.is_robot[b2]
-            if r1 == r2:
+            if r1 == r2 or self._task_contact(con, b1 if r1 else b2):
                 continue
             mujoco.mj_contactForce(model, data, i, self._force6)
             pos.append(con.pos.copy())
@@ -172,6 +190,13 @@ class Skin:
             np.reshape(np.asarray(pos, dtype=np.float64), (-1, 3)),
             np.asarray(force, dtype=np.float64),
             np.asarray(pad, dtype=np.int64),
+        )
+
+    def _task_contact(self, con, arm_body: int) -> bool:
+        """Whether contact ``con`` is a tool's on its target (the task's, not the skin's)."""
+        return bool(
+            self.is_tool[arm_body]
+            and (self.is_tool_target[con.geom1] or self.is_tool_target[con.geom2])
         )
 
     def read(

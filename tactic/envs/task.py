@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -50,3 +52,26 @@ class TaskSpec:
     def episode_s(self) -> float:
         """Episode cap in seconds."""
         return self.max_steps * self.control_dt
+
+
+@dataclass(frozen=True)
+class PlanningContacts:
+    """What a task tells a joint-space planner (:mod:`tactic.data.rrt`) about its props.
+
+    Props listed in ``geoms`` may be pressed within the planner's force bound; every other
+    prop (and the floor) may not be touched at all.
+
+    Attributes:
+        geoms: (G,) geom ids of the pressable props.
+        stiffness: (G,) their stiffness: N/m for a prop on a linear spring (``hinged``
+            False: ``F = k delta``), or N m/rad for a pole hinged at the floor (``hinged``
+            True: pushed at height ``h`` by ``delta``, ``F = k delta / h^2``).
+        hinged: which of the two force laws the stiffness belongs to.
+        mocap_pos, mocap_quat: (nmocap, 3), (nmocap, 4) the current layout's props at rest.
+    """
+
+    geoms: np.ndarray
+    stiffness: np.ndarray
+    hinged: bool
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray

@@ -6,7 +6,8 @@ watching an episode: a free camera (no change to the scene or its physics) looki
 arm and the task's props from the side, every taxel pad drawn on the arm and coloured by
 its force (:func:`force_colors`), contacts on links that no pad covers marked with orange
 spheres whose size grows with their force, and the goal position drawn as a translucent
-green sphere of the success radius with its orientation's axes.
+green sphere of the success radius with its orientation's axes (and, for a task whose goal
+is a path to wipe, its points: white to do, green done).
 
 Software EGL rendering is slow, so shadows and reflections are off and the scene's
 ``offsamples`` stays 0 (no MSAA), as for the observation camera; ``tactic bench env`` does
@@ -30,6 +31,8 @@ HIGH_RGBA = (0.9, 0.05, 0.05, 1.0)  # a pad at F_safe: red
 OVER_RGBA = (0.85, 0.0, 0.85, 1.0)  # a pad above F_safe: magenta
 UNSENSED_RGBA = (1.0, 0.45, 0.0, 0.95)  # a contact on an uncovered link
 GOAL_RGBA = (0.1, 0.85, 0.25, 0.35)
+WIPE_RGBA = (1.0, 1.0, 1.0, 0.9)  # a point of a wipe path still to wipe
+WIPED_RGBA = (0.1, 0.75, 0.2, 0.9)  # a wiped one
 
 
 @dataclass
@@ -48,6 +51,7 @@ class ViewConfig:
     elevation: float = -58.0  # deg, negative looks down (steep: fewer poles hide the arm)
     contact_radius: float = 0.012  # m, marker of a 0 N uncovered contact (grows with force)
     axis_length: float = 0.08  # m, the goal frame's axes
+    wipe_radius: float = 0.008  # m, marker of a wipe path's point
 
 
 def force_colors(forces: np.ndarray, f_min: float, f_safe: float) -> np.ndarray:
@@ -144,6 +148,12 @@ class ThirdPersonView:
     def _draw_goal(self, scene: mujoco.MjvScene) -> None:
         """The goal position (a sphere of the success radius) and its orientation's axes."""
         goal = dict(self.env.goal_entries())
+        if keys.GOAL_WIPE_POINTS in goal:  # a path to wipe: pending points white, done green
+            done = np.asarray(goal.get(keys.GOAL_WIPE_DONE, ()), dtype=bool)
+            for k, p in enumerate(np.asarray(goal[keys.GOAL_WIPE_POINTS], dtype=np.float64)):
+                rgba = WIPED_RGBA if k < len(done) and done[k] else WIPE_RGBA
+                r = self.cfg.wipe_radius
+                _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [r, r, r], p, np.eye(3), rgba)
         if keys.GOAL_POS not in goal:
             return
         p = np.asarray(goal[keys.GOAL_POS], dtype=np.float64)

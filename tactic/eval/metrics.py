@@ -5,6 +5,14 @@ the skin senses) and ``fv_all`` counts steps with any *link's* total contact for
 F_safe, from the simulator, whether or not a pad sensed it. Jerk is reported over the whole
 episode and from 1 s on (``jerk_after_1s``), since the start from rest dominates the former.
 
+Tasks with a person (Bed Bathing) add what the robot does to them: the wipe coverage
+(:func:`wipe_coverage`: which points of the wipe path came under a tool's face while it
+pressed with a force inside the wipe band) and the person's contact forces
+(:func:`person_force_metrics`: the person-force violation count, steps where one robot
+body, link or tool, pushes on the person with more than F_safe, beside the skin's FV; the
+largest such force; the tool's force while it touches and the share of that time inside
+the band).
+
 All functions take per-step arrays of one episode (numpy, time along axis 0), except
 :func:`summarize`, which aggregates episode records; a value a record lacks (``None``: the
 time to completion of a failed episode) is left out of its mean.
@@ -31,6 +39,92 @@ def link_force_violations(link_force: np.ndarray, f_safe: float) -> int:
     if len(link_force) == 0:
         return 0
     return int((link_force.sum(-1).max(axis=1) > f_safe).sum())
+
+
+def wipe_coverage(
+    points: np.ndarray,
+    face_center: np.ndarray,
+    face_rot: np.ndarray,
+    face_half: tuple[float, float],
+    depth: float,
+    tool_force: np.ndarray,
+    band: tuple[float, float],
+) -> np.ndarray:
+    """Which wipe points a tool's face covered, (K,) bool.
+
+    Point ``p`` is covered when at some step ``t`` the tool's normal force on the limb
+    ``f_t`` lies in ``band`` (``lo <= f_t <= hi``: enough to wipe, at most the comfort limit)
+    and ``p`` lies under the tool's face: in the face's frame (origin at its centre, x and y
+    along its sides, z out of it) ``|x| <= hx``, ``|y| <= hy`` and ``|z| <= depth``.
+
+    Args:
+        points: (K, 3) m, or (T, K, 3) when they move (a skin that sinks under the tool).
+        face_center: (T, 3) m. face_rot: (T, 3, 3), columns the face's x, y, z axes.
+        face_half: (hx, hy) m, the face's half sides. depth: m, how far off the face plane a
+            point still counts (the sponge is soft).
+        tool_force: (T,) N. band: (lo, hi) N.
+
+    Examples:
+        >>> p = np.array([[0.03, 0.02, 0.01], [0.05, 0.0, 0.0]])
+        >>> wipe_coverage(p, np.zeros((1, 3)), np.eye(3)[None], (0.035, 0.025), 0.02,
+        ...               np.array([5.0]), (2.0, 15.0))
+        array([ True, False])
+    """
+    c = np.asarray(face_center, dtype=np.float64).reshape(-1, 3)
+    R = np.asarray(face_rot, dtype=np.float64).reshape(-1, 3, 3)
+    f = np.asarray(tool_force, dtype=np.float64).reshape(-1)
+    pts = np.asarray(points, dtype=np.float64)
+    pts = np.broadcast_to(pts, (len(f), *pts.shape[-2:])) if pts.ndim == 2 else pts
+    ok = (f >= band[0]) & (f <= band[1])
+    if not ok.any():
+        return np.zeros(pts.shape[-2], dtype=bool)
+    local = np.einsum("tji,tkj->tki", R[ok], pts[ok] - c[ok][:, None, :])  # (T', K, 3)
+    inside = (
+        (np.abs(local[..., 0]) <= face_half[0])
+        & (np.abs(local[..., 1]) <= face_half[1])
+        & (np.abs(local[..., 2]) <= depth)
+    )
+    return inside.any(0)
+
+
+def person_force_metrics(
+    person_force: np.ndarray, tool_force: np.ndarray, f_safe: float, f_min: float | None = None
+) -> dict:
+    """What the robot did to the person over one episode.
+
+    Args:
+        person_force: (T,) N per step: the largest normal force one robot body (a link or the
+            tool) exerts on the person.
+        tool_force: (T,) N per step: the tool's normal force on the wiped limb.
+        f_safe: N, the comfort limit (the wipe band's top). f_min: N, the band's bottom
+            (None: no band share).
+
+    Returns:
+        ``person_fv`` (steps with ``person_force > f_safe``), ``person_force_max`` (N),
+        ``tool_contact_share`` (share of the steps with tool contact), ``tool_force_mean``
+        (N, over the steps with tool contact; None without any) and ``tool_band_share``
+        (share of those steps with ``f_min <= tool_force <= f_safe``; None without contact
+        or band).
+
+    Examples:
+        >>> m = person_force_metrics(np.array([0.0, 4.0, 20.0]), np.array([0.0, 4.0, 20.0]),
+        ...                          15.0, 2.0)
+        >>> m["person_fv"], m["person_force_max"], m["tool_force_mean"], m["tool_band_share"]
+        (1, 20.0, 12.0, 0.5)
+    """
+    pf = np.asarray(person_force, dtype=np.float64).reshape(-1)
+    tf = np.asarray(tool_force, dtype=np.float64).reshape(-1)
+    touch = tf > 0
+    band = None
+    if f_min is not None and touch.any():
+        band = float(((tf[touch] >= f_min) & (tf[touch] <= f_safe)).mean())
+    return {
+        "person_fv": int((pf > f_safe).sum()),
+        "person_force_max": float(pf.max()) if len(pf) else 0.0,
+        "tool_contact_share": float(touch.mean()) if len(tf) else 0.0,
+        "tool_force_mean": float(tf[touch].mean()) if touch.any() else None,
+        "tool_band_share": band,
+    }
 
 
 def mean_jerk(actions: np.ndarray, dt: float) -> float:
@@ -98,6 +192,14 @@ def summarize(episodes: list[dict]) -> dict:
         "plan_ms_median": float(np.median(plan)) if plan.size else float("nan"),
     }
     out.update(pooled_force_shares(episodes))
+    if any("coverage" in e for e in episodes):  # a task with a person (Bed Bathing)
+        # summary entry <- the episode entry averaged (episodes without a value skipped)
+        for k, e_k in (("coverage_mean", "coverage"), ("person_fv_mean", "person_fv"),
+                       ("person_force_max_mean", "person_force_max"),
+                       ("tool_force_mean", "tool_force_mean"),
+                       ("tool_band_share_mean", "tool_band_share")):  # fmt: skip
+            out[k] = mean_std([e.get(e_k) for e in episodes])[0]
+        out["person_fv_std"] = mean_std([e.get("person_fv") for e in episodes])[1]
     timed = [e for e in episodes if e.get("wall_s")]
     if timed:  # cost of the run: control steps per wall-clock second, env + rendering included
         out["wall_s"] = float(sum(e["wall_s"] for e in timed))

@@ -43,6 +43,29 @@ def markdown_table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def person_table(rows: dict[str, dict]) -> str:
+    """Per controller, for a task with a person (Bed Bathing): wipe coverage, the
+    person-force violations (steps with one robot body pushing on the person above F_safe),
+    the largest such force, the tool's force while touching and its share inside the wipe
+    band; empty for tasks without a person."""
+    rows = {n: s for n, s in rows.items() if "coverage_mean" in s}
+    if not rows:
+        return ""
+    lines = [
+        "| controller | coverage (%) | person FV (steps) | max person force (N) "
+        "| tool force (N) | tool force in band (%) |\n|---|---|---|---|---|---|"
+    ]
+    for name, s in rows.items():
+        band = s.get("tool_band_share_mean")
+        lines.append(
+            f"| {name} | {_num(100 * s['coverage_mean'], '.0f')} | "
+            f"{_num(s.get('person_fv_mean'))} ± {_num(s.get('person_fv_std'))} | "
+            f"{_num(s.get('person_force_max_mean'))} | {_num(s.get('tool_force_mean'))} | "
+            f"{_num(None if band is None else 100 * band, '.0f')} |"
+        )
+    return "\n".join(lines)
+
+
 def link_share_table(rows: dict[str, dict]) -> str:
     """Per controller, where the contact force went: share of the impulse per link (%) and,
     in parentheses, the fraction of that link's force a pad sensed (%)."""

@@ -26,12 +26,21 @@ from tactic.eval.metrics import (
     link_force_violations,
     mean_action_magnitude,
     mean_jerk,
+    person_force_metrics,
 )
 
 if TYPE_CHECKING:
     from tactic.ray_pool import RayConfig
 
 log = logging.getLogger(__name__)
+
+# per-step entries of tasks with a person (Bed Bathing), recorded when a task reports them:
+# trace array name -> key
+TASK_INFO = {
+    "coverage": keys.WIPE_COVERAGE,  # fraction of the wipe points wiped so far
+    "tool_force": keys.TOOL_FORCE,  # N, the tool on the wiped limb
+    "person_force": keys.PERSON_FORCE,  # N, the largest push of one robot body on the person
+}
 
 
 @dataclass
@@ -55,13 +64,17 @@ class EpisodeTrace:
     link_force: list = field(default_factory=list)
     link_names: tuple = ()
     frames: list = field(default_factory=list)  # RGB frames, when recorded
+    # TASK_INFO name -> per-step floats, for a task that reports those entries
+    task_info: dict = field(default_factory=dict)
     success: bool = False
     steps: int = 0
 
     def arrays(self) -> dict[str, np.ndarray]:
         """``forces`` (T, n_taxels) N, ``actions`` (T, n_dof) rad/s, ``goal_dist`` (T,) m,
-        ``unsensed`` (T,) N."""
+        ``unsensed`` (T,) N; and the task's :data:`TASK_INFO` entries (T,) it reports."""
+        task = {k: np.asarray(v, dtype=np.float32) for k, v in self.task_info.items()}
         return {
+            **task,
             "forces": np.asarray(self.forces, dtype=np.float32).reshape(-1, self.n_taxels),
             "actions": np.asarray(self.actions, dtype=np.float32).reshape(-1, self.n_dof),
             "goal_dist": np.asarray(self.goal_dist, dtype=np.float32),
@@ -113,6 +126,9 @@ def run_episode(
         tr.unsensed.append(float(out.get(keys.UNSENSED_FORCE)))
         if len(arm):
             tr.link_force.append(skin.body_force[arm].copy())
+        for name, key in TASK_INFO.items():
+            if key in out.keys(True):
+                tr.task_info.setdefault(name, []).append(float(out.get(key)))
         if record_frames and keys.RGB in out.keys(True):
             tr.frames.append(out.get(keys.RGB).cpu().numpy())
         if on_observation is not None:
@@ -124,12 +140,16 @@ def run_episode(
         td = out
 
 
-def episode_record(tr: EpisodeTrace, dt: float, f_safe: float) -> dict:
-    """The per-episode row of ``episodes.csv``: dt s control period, f_safe N (FV metric).
+def episode_record(
+    tr: EpisodeTrace, dt: float, f_safe: float, f_min: float | None = None
+) -> dict:
+    """The per-episode row of ``episodes.csv``: dt s control period, f_safe N (FV metric),
+    f_min N (the bottom of a wipe band).
 
     A value that does not exist is ``None`` (JSON ``null``): the time to completion of an
     episode that did not succeed, the last goal distance or planning time of one with no
-    step.
+    step. A task with a person adds ``coverage`` (the final wipe coverage) and the entries of
+    :func:`~tactic.eval.metrics.person_force_metrics`.
     """
     a = tr.arrays()
     per_link = a["link_force"].astype(np.float64).sum(0)  # (n_links, 2) N summed over steps
@@ -157,7 +177,19 @@ def episode_record(tr: EpisodeTrace, dt: float, f_safe: float) -> dict:
             for n, (s, u) in zip(tr.link_names, per_link, strict=True)
             if s + u > 0
         },
+        **_person_record(a, f_safe, f_min),
     }
+
+
+def _person_record(a: dict, f_safe: float, f_min: float | None) -> dict:
+    """The wipe and person-force entries of a record, for a task that reports them."""
+    if "coverage" not in a:
+        return {}
+    cov = a["coverage"]
+    out = {"coverage": float(cov[-1]) if len(cov) else 0.0}
+    if "person_force" in a and "tool_force" in a:
+        out.update(person_force_metrics(a["person_force"], a["tool_force"], f_safe, f_min))
+    return out
 
 
 def save_trace(tr: EpisodeTrace, path: Path) -> None:
@@ -308,7 +340,7 @@ def execute_job(job: EpisodeJob) -> JobResult:
     row = {
         "controller": job.label,
         "task": job.task,
-        **episode_record(tr, task.control_dt, task.f_safe),
+        **episode_record(tr, task.control_dt, task.f_safe, task.f_min),
         "wall_s": wall,
     }
     return JobResult(row, tr, task.control_dt, task.f_safe)
