@@ -86,8 +86,8 @@ def render_task(
     env = make(task, seed=seed, image_size=size)
     try:
         td = env.reset()
-        goal = td.get(keys.GOAL_Q)
         for _ in range(steps):
+            goal = td.get(keys.GOAL_Q)  # a task with subgoals moves it on
             td.set(keys.ACTION, (2.0 * (goal - td.get(keys.Q))).clamp(-1.0, 1.0))
             td = env.step(td)["next"]
         f = td.get(keys.TACTILE)

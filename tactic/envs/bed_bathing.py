@@ -90,8 +90,9 @@ _SPONGE_RGBA = (0.98, 0.85, 0.25, 1.0)
 
 @dataclass(frozen=True)
 class Segment:
-    """One body part of the person: a capsule from ``a`` to ``b`` (a sphere when ``b`` is
-    None) of ``radius``, lying on the mattress.
+    """One body part of the person: a capsule from ``a`` to ``b`` of ``radius`` (a sphere at
+    ``a`` when ``b`` is None; an ellipsoid at ``a`` with semi-axes ``ellipsoid`` when given),
+    lying on the mattress.
 
     ``a``/``b`` are (x, y) in the person frame: origin on the mattress top under the middle
     of the shoulders, x toward the person's left (away from the robot), y toward the head;
@@ -99,11 +100,12 @@ class Segment:
     """
 
     name: str
-    radius: float  # m
+    radius: float  # m (an ellipsoid's: its vertical semi-axis)
     a: tuple[float, float]  # m
-    b: tuple[float, float] | None  # m; None: a sphere at a
+    b: tuple[float, float] | None  # m; None: a sphere (or an ellipsoid) at a
     mass: float  # kg
     gown: bool = False  # drawn in the gown's colour (else skin)
+    ellipsoid: tuple[float, float, float] | None = None  # m, semi-axes along x, y, z
 
 
 # an adult of about 1.8 m (segment lengths and girths of the 50th percentile, rounded); the
@@ -111,9 +113,9 @@ class Segment:
 # lengths only (a: (0, 0), b: (0, -length))
 PERSON: tuple[Segment, ...] = (
     Segment("head", 0.095, (0.0, 0.25), None, 5.0),
-    Segment("chest", 0.11, (-0.07, -0.1), (0.07, -0.1), 14.0, gown=True),
-    Segment("waist", 0.1, (-0.06, -0.3), (0.06, -0.3), 10.0, gown=True),
-    Segment("pelvis", 0.1, (-0.07, -0.5), (0.07, -0.5), 12.0, gown=True),
+    Segment("neck", 0.05, (0.0, 0.04), (0.0, 0.17), 1.0),
+    Segment("torso", 0.11, (0.0, -0.24), None, 26.0, gown=True, ellipsoid=(0.18, 0.3, 0.11)),
+    Segment("pelvis", 0.1, (0.0, -0.53), None, 12.0, gown=True, ellipsoid=(0.17, 0.13, 0.1)),
     Segment("l_upper_arm", 0.045, (0.2, -0.02), (0.26, -0.3), 2.0, gown=True),
     Segment("l_forearm", 0.037, (0.26, -0.3), (0.29, -0.55), 1.2),
     Segment("l_hand", 0.03, (0.29, -0.57), (0.3, -0.65), 0.4),
@@ -294,7 +296,10 @@ def add_person(spec: mujoco.MjSpec, cfg: BedSceneConfig) -> None:
             solref=list(cfg.person_solref),
             solimp=[*cfg.person_solimp, 0.5, 2.0],
         )
-        if seg.b is None:
+        if seg.ellipsoid is not None:
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=list(seg.ellipsoid),
+                          **common)  # fmt: skip
+        elif seg.b is None:
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[seg.radius, 0, 0], **common)
         else:
             half = 0.5 * math.dist(seg.a, seg.b)

@@ -163,3 +163,24 @@ def test_goal_observation_restores_the_state(env):
     assert np.array_equal(env.data.qpos, q0)
     assert not torch.allclose(g.get(keys.Q), td.get(keys.Q))
     assert env.coverage == 0.0  # observing the goal state wipes nothing
+
+
+def test_the_joint_space_planner_presses_the_person_not_the_rail(env):
+    from tactic.data.rrt import CollisionChecker, RRTConfig, plan
+
+    env.set_seed(0)
+    env.reset()
+    checker = CollisionChecker(env, RRTConfig(mode="contact"))
+    # the sponge pressing the skin at a wipe point (a spring, within the force bound): valid
+    assert checker.valid(env.wipe_q[2])
+    assert not CollisionChecker(env, RRTConfig(mode="free")).valid(env.wipe_q[2])
+    # somewhere on the straight motion to the approach a link or the tool is in the rail
+    q0, qa = env.layout["q_start"], env.subgoal_q[0]
+    assert not all(checker.valid(q0 + s * (qa - q0)) for s in np.linspace(0, 1, 40))
+    res = plan(env, RRTConfig(mode="contact"), seed=0)
+    assert res.success
+    assert np.allclose(res.path[0], q0)
+    assert np.allclose(res.path[-len(env.wipe_q) :], env.wipe_q)  # then the wipe, in order
+    head = res.path[: -len(env.wipe_q)]
+    assert checker.segment_valid(head[0], head[1]) or res.start_repaired
+    assert all(checker.segment_valid(a, b) for a, b in zip(head[1:-1], head[2:], strict=True))
