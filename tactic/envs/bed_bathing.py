@@ -10,12 +10,12 @@ Scene (robot base frame = world frame; x toward the bed, y along it, head end at
 
 - a **wheelchair** under the arm's base (drawn only: it collides with nothing) and the floor
   ``base_height`` below the base;
-- a **hospital bed** on one mocap body: frame and mattress (boxes) and a side rail on the
-  robot's side beside the person's upper body; mattress and rail touch the arm (rigid);
-- a **person** lying on their back, head toward +y, built from capsules and spheres (head,
-  chest, waist, pelvis, arms, hands, thighs, shins). Each segment hangs from its own mocap
-  anchor by three spring-loaded slide joints: vertical ``k_tissue`` (mattress and soft tissue
-  lumped: pressing a limb down by delta pushes back with ``k_tissue * delta``, up to
+- a **hospital bed** on one mocap body: frame and mattress (boxes) and a side rail (a panel)
+  on the robot's side, beside the person's arm; mattress and rail touch the arm (rigid);
+- a **person** lying on their back, head toward +y, built from ellipsoids, capsules and a
+  sphere (torso, pelvis, neck, head, arms, hands, thighs, shins). Each segment hangs from its
+  own mocap anchor by three spring-loaded slide joints: vertical ``k_tissue`` (mattress and
+  soft tissue lumped: pressing a limb down by delta pushes back with ``k_tissue * delta``, up to
   ``tissue_travel``, where it bottoms out) and lateral ``k_lateral``; gravity is compensated
   (the mattress carries the weight), so the springs rest at the drawn pose. Person geoms
   touch the arm only (never the bed or each other), which keeps the contact list short;
@@ -27,13 +27,15 @@ Scene (robot base frame = world frame; x toward the bed, y along it, head end at
 
 The wipe path: ``n_wipe`` points along the top of the person's right forearm and upper arm
 (the arm nearer the robot), from the wrist toward the shoulder (distal to proximal, as a bed
-bath is given). The hand's target for point k is the pose that puts the sponge face flat on
-the skin at the point, pressed ``press_depth`` below the resting surface, the sponge's long
-side along the path. The goal entries are those of the *active* wipe point (the first one
-not yet covered): ``keys.GOAL_POS``/``GOAL_QUAT`` (the hand's target) and ``keys.GOAL_Q`` (an
-IK solution), so every controller that follows a goal pose or configuration follows the path
-as a sequence of subgoals; ``keys.GOAL_WIPE_POINTS`` (the whole path) and
-``keys.GOAL_WIPE_DONE`` (which points are covered) expose the sequence itself.
+bath is given), on the side of the limb turned ``wipe_tilt`` toward the robot. The hand's
+target for point k is the pose that puts the sponge face flat on the skin at the point,
+pressed ``press_depth`` below the resting surface, the sponge's long side along the path.
+The goal is a sequence of subgoals: first the *approach* (the sponge over the first point,
+higher than the rail), then the first wipe point not yet covered. The goal entries are the
+active subgoal's: ``keys.GOAL_POS``/``GOAL_QUAT`` (the hand's target) and ``keys.GOAL_Q`` (an
+IK solution), so every controller that follows a goal pose or configuration follows the path;
+``keys.GOAL_WIPE_POINTS`` (the whole path) and ``keys.GOAL_WIPE_DONE`` (which points are
+covered) expose the sequence itself.
 
 A point is covered at a control step when the sponge presses the wiped limb with a normal
 force inside the wipe band ``[f_min, F_safe]`` (enough to wipe, at most the comfort limit)
@@ -49,8 +51,10 @@ its rectangle and within ``cover_depth`` of its plane
 Layouts vary by seed (:meth:`BedBathingEnv.sample_layout`): where the wheelchair stands
 beside the bed (bed distance, shift along the bed, yaw, mattress height, rail height), where
 the person lies on the mattress and how their right arm rests (shoulder abduction, elbow
-flexion), and the start posture; a layout is kept only if every wipe point has an IK
-solution that touches neither the bed nor the rail and continues the previous one.
+flexion), the wipe tilt and the start posture (the arm stowed along the wheelchair); a
+layout is kept only if every subgoal has an IK solution that touches neither the bed nor the
+rail (each wipe point's continuing the previous one) and, with ``blocked_reach``, the
+straight joint-space motion from the start to the first subgoal runs into the rail.
 
 Registered as ``"bed-bathing"``.
 """
@@ -139,15 +143,16 @@ class BedSceneConfig(SceneConfig):
     bed_length: float = 2.0  # m
     bed_width: float = 0.9  # m
     mattress_thickness: float = 0.15  # m
-    rail_length: float = 1.0  # m, the rail beside the upper body and arm, robot's side
+    rail_length: float = 1.0  # m, the rail on the robot's side, beside the person's arm
     rail_inset: float = 0.03  # m, rail centre inside the bed's edge
     rail_thickness: float = 0.025  # m
     rail_panel: float = 0.45  # m, the panel's full height (its foot is hidden in the bed)
-    rail_offset: float = -0.15  # m, rail centre from the shoulders toward the head (y)
+    rail_offset: float = -0.15  # m, rail centre from the shoulders toward the head (y): -0.15,
+    # toward the feet
     # lumped mattress + soft tissue under each segment, N/m: 1 cm of pressing is 3 N
     k_tissue: float = 300.0
     k_lateral: float = 1500.0  # N/m, sideways give of a segment (skin shear, mattress)
-    tissue_damping: float = 40.0  # N s/m per slide joint (a forearm: damping ratio ~0.8)
+    tissue_damping: float = 40.0  # N s/m per slide joint (a forearm: damping ratio ~1)
     tissue_travel: float = 0.05  # m, how far a segment sinks before it bottoms out (15 N)
     lateral_travel: float = 0.02  # m, each way
     person_friction: float = 0.3  # wet skin
