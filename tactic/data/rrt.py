@@ -1,22 +1,25 @@
 """RRT-Connect in joint space against MuJoCo collision checking, with bounded contact.
 
 Feasible start/goal pairs for data collection (paper, "Data and Training Protocol") come from
-this planner. It checks configurations on a private copy of a task environment's model and
-data (the environment's own simulator state is never touched), with the current layout's
-props at rest. What may be pressed, and how hard it pushes back, is the task's
-(:meth:`~tactic.envs.arm.ArmEnv.planning_contacts`): the Maze's poles, Bed Bathing's person.
+this planner. It checks configurations on a private copy of an arm environment's model and
+data (the environment's own simulator state is never touched), with the props where the
+task's :meth:`~tactic.envs.arm.ArmEnv.planning_scene` puts them (the Maze: the current
+layout's poles standing upright; Reach: the blocks where they stand; Bed Bathing: the bed and
+the person at rest).
 
 Two validity modes (:class:`RRTConfig` ``mode``):
 
-- ``"free"``: no contact at all. Any arm-pole, arm-floor or arm-arm (self) penetration makes a
+- ``"free"``: no contact at all. Any arm-prop, arm-floor or arm-arm (self) penetration makes a
   configuration invalid.
-- ``"contact"``: whole-arm contact with the pressable props is permitted within a force
-  bound. A Maze pole is hinged at the floor with a torsional spring of stiffness ``kappa``
-  (N m/rad); pushed at height ``h`` by ``delta`` metres it exerts about
-  ``F = kappa * delta / h**2`` Newtons; a prop on a linear spring (Bed Bathing's person,
-  ``k`` N/m) ``F = k * delta``. A contact is accepted while ``F <= f_bound`` and
-  ``delta <= pen_max`` (deeper overlaps would mean the link has passed through the prop
-  rather than pushed it). Other props, the floor and self-collisions stay forbidden.
+- ``"contact"``: whole-arm contact with the task's compliant props (the Maze's poles, Bed
+  Bathing's person) is permitted within a force bound. A Maze pole is hinged at the floor
+  with a torsional spring of stiffness ``kappa`` (N m/rad); pushed at height ``h`` by
+  ``delta`` metres it exerts about ``F = kappa * delta / h**2`` Newtons; a prop on a linear
+  spring of ``k`` N/m (the person's body parts) ``F = k * delta``. A contact is accepted
+  while ``F <= f_bound`` and ``delta <= pen_max`` (deeper overlaps would mean the link has
+  passed through the prop rather than pushed it). The floor, self-collisions and rigid props
+  (Reach's blocks, Bed Bathing's bed and rail) stay forbidden, so on a task without
+  compliant props both modes are the same.
 
 The static penetration of an upright pole is only a proxy for the force the compliant pole
 exerts when the arm actually bends it, which is why the data collection tracks the resulting
@@ -94,11 +97,11 @@ class PlanResult:
 
 
 class CollisionChecker:
-    """Validity of arm configurations on a private copy of a task env's model and data.
+    """Validity of arm configurations on a private copy of an arm env's model and data.
 
     Args:
-        env: a reset :class:`~tactic.envs.arm.ArmEnv` task (its layout's props are used at
-            rest, as :meth:`~tactic.envs.arm.ArmEnv.planning_contacts` gives them).
+        env: a reset :class:`~tactic.envs.arm.ArmEnv` (its props as its ``planning_scene``
+            places them; a Maze's poles upright).
         cfg: validity mode and bounds.
     """
 
@@ -117,17 +120,20 @@ class CollisionChecker:
         m.body_conaffinity[robot_bodies] |= 4
         self.model, self.data = m, mujoco.MjData(m)
         self.qpos_adr = np.asarray(ix.robot_qpos)
-        props = env.planning_contacts()
-        self.data.mocap_pos[:] = props.mocap_pos
-        self.data.mocap_quat[:] = props.mocap_quat
+        scene = env.planning_scene()
+        self.data.mocap_pos[:] = scene.mocap_pos
+        self.data.mocap_quat[:] = scene.mocap_quat
         self._is_robot = np.zeros(m.nbody, bool)
         self._is_robot[robot_bodies] = True
-        # pressable props ("pole" contacts, for the Maze's name) and their stiffness
+        # "pole": a compliant prop ("contact" mode may push into it within the force bound)
         self._is_pole = np.zeros(m.ngeom, bool)
-        self._is_pole[np.asarray(props.geoms, dtype=np.int64)] = True
-        self._stiffness = np.zeros(m.ngeom)
-        self._stiffness[np.asarray(props.geoms, dtype=np.int64)] = props.stiffness
-        self._hinged = props.hinged
+        self._is_pole[np.asarray(scene.compliant_geoms, dtype=np.int64)] = True
+        self.kappa = float(scene.hinge_stiffness)
+        # props on a linear spring (F = k delta) are compliant too
+        self._is_spring = np.zeros(m.ngeom, bool)
+        self._is_spring[np.asarray(scene.spring_geoms, dtype=np.int64)] = True
+        self._is_pole |= self._is_spring
+        self.k_spring = float(scene.spring_stiffness)
         # arm-arm body pairs overlapping at the zero configuration are part of the model's
         # hull design (e.g. base and shoulder), not self-collisions
         self._self_ok: set[tuple[int, int]] = set()
@@ -154,17 +160,17 @@ class CollisionChecker:
                 kind = "other"
             if kind in kinds:
                 if kind == "pole":
-                    g = g1 if self._is_pole[g1] else g2
-                    out.append((b1, b2, kind, -float(c.dist), float(c.pos[2]), g))
+                    spring = bool(self._is_spring[g1] or self._is_spring[g2])
+                    out.append((b1, b2, kind, -float(c.dist), float(c.pos[2]), spring))
                 else:
                     out.append((min(b1, b2), max(b1, b2), kind))
         return out
 
-    def pole_force(self, pen: float, height: float, geom: int) -> float:
-        """Estimated force (N) of pressable prop ``geom`` overlapped by ``pen`` m at contact
-        height ``height`` m (a hinged pole's lever; unused for a linear spring)."""
-        k = self._stiffness[geom]
-        return k * pen / max(height, self.cfg.h_min) ** 2 if self._hinged else k * pen
+    def pole_force(self, pen: float, height: float, spring: bool = False) -> float:
+        """Estimated force (N) of an upright pole overlapped by ``pen`` m at ``height`` m."""
+        if spring:  # a prop on a linear spring (the height plays no part)
+            return self.k_spring * pen
+        return self.kappa * pen / max(height, self.cfg.h_min) ** 2
 
     def valid(self, q: np.ndarray) -> bool:
         """Whether configuration ``q`` (n_dof,) rad is acceptable in the configured mode."""
@@ -177,12 +183,12 @@ class CollisionChecker:
             elif kind == "other":
                 return False
             else:
-                pen, h, g = c[3], c[4], c[5]
+                pen, h, spring = c[3], c[4], c[5]
                 if pen <= 0:
                     continue
                 if self.cfg.mode == "free":
                     return False
-                if pen > self.cfg.pen_max or self.pole_force(pen, h, g) > self.cfg.f_bound:
+                if pen > self.cfg.pen_max or self.pole_force(pen, h, spring) > self.cfg.f_bound:
                     return False
         return True
 
@@ -375,7 +381,11 @@ def repair(
 
 
 def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
-    """Plan from the current layout's ``q_start`` to its goal in a reset task env.
+    """Plan from the current layout's ``q_start`` to its goal in a reset arm env.
+
+    The env is a task with an end-effector goal: ``env.layout`` holds ``q_start`` and
+    ``q_goal`` (n_dof,) rad, and ``env.goal_pos`` (3,) m and ``env.goal_rot`` (3, 3) are the
+    target pose (the Maze, Reach; Bed Bathing: its first subgoal).
 
     Endpoints are repaired first (:func:`repair`): the goal is a task-space pose, so an
     invalid ``q_goal`` may be replaced by a valid configuration whose end-effector stays within
@@ -384,8 +394,9 @@ def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
     first segment). The environment's simulator state is not modified.
 
     A layout whose goal is a sequence (``"q_subgoals"`` (G, n_dof), the first being
-    ``"q_goal"``: Bed Bathing's wipe path) gets a path that goes on through the others; the
-    task made those steps (the wipe, in contact by design), so they are not checked.
+    ``"q_goal"``: Bed Bathing's approach and wipe points) gets a path that goes on through the
+    others; the task made those steps (the wipe, in contact by design), so they are not
+    checked.
     """
     import torch
 

@@ -11,6 +11,7 @@ from torchrl.envs import EnvBase
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
 from tactic.envs.bed_bathing import BedBathingConfig, BedBathingEnv  # registers "bed-bathing"
 from tactic.envs.maze import MazeConfig, MazeEnv, make_maze  # registers "maze", "maze-dynamic"
+from tactic.envs.reach import ReachConfig, ReachEnv, make_reach  # registers "reach"
 from tactic.envs.task import TaskSpec
 
 
@@ -32,7 +33,10 @@ __all__ = [
     "BedBathingEnv",
     "MazeConfig",
     "MazeEnv",
+    "ReachConfig",
+    "ReachEnv",
     "TaskSpec",
     "make",
     "make_maze",
+    "make_reach",
 ]

@@ -28,12 +28,16 @@ hook                        what the task supplies
                             skin readings (default: none)
 ``info_spec()``             ``{key: spec}`` of task entries under ``keys.INFO`` (default none)
 ``info_entries()``          ``{key: array}``, their current values, same keys
-``planning_contacts()``     the props a joint-space planner may press (default: none)
 ``goal_spec()``             ``{key: spec}`` of the goal entries (keys under ``keys.GOAL``)
 ``goal_entries()``          ``{key: array}``, the current goal, same keys
 ``evaluate()``              ``(success, goal distance m)`` of the current state
 ``reward(td)``              the step's reward (default: minus the goal distance)
 ``place_at_goal()``         put the scene in its goal state (for :meth:`goal_observation`)
+``goal_marker()``           where pictures draw the goal (default: ``keys.GOAL_POS``)
+``planning_scene()``        the props as the data collection's RRT checks them
+                            (default: where they stand, all rigid)
+``view_camera``             class attribute: the third-person camera of pictures and
+                            videos (``ViewConfig`` fields; default: framed for the Maze)
 ==========================  ===========================================================
 
 Adding a task is a new module + one registration: subclass :class:`ArmEnv` (and
@@ -55,7 +59,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -70,12 +74,35 @@ from tactic.envs.control import ImpedanceConfig, JointImpedance
 from tactic.envs.proximity import ProximityConfig, proximity_mask, radius_for_resolution
 from tactic.envs.scene import ArmIndex, SceneConfig, build_arm_spec, index_arm
 from tactic.envs.skin import Skin, SkinConfig
-from tactic.envs.task import PlanningContacts, TaskSpec
+from tactic.envs.task import TaskSpec
 from tactic.geometry import mat_to_quat
 from tactic.registry import Registry
 from tactic.robots import DEFAULT_ROBOT, Robot, load_robot
 
 ENVS: Registry[EnvBase] = Registry("task")  # task name -> environment builder
+
+
+@dataclass
+class PlanningScene:
+    """The props as the data collection's collision checks see them (:mod:`tactic.data.rrt`).
+
+    Attributes:
+        mocap_pos: (nmocap, 3) m, and ``mocap_quat`` (nmocap, 4): where the mocap props stand.
+        compliant_geoms: geom ids of props hinged at the floor with a torsional spring, which
+            the planner's ``"contact"`` mode may push into within a force bound; contact
+            with any other prop is a collision.
+        hinge_stiffness: N m / rad, the spring of those props (force ``kappa delta / h^2``).
+        spring_geoms: geom ids of props on a linear spring (Bed Bathing's person), pressable
+            in ``"contact"`` mode too.
+        spring_stiffness: N/m, their spring (force ``k delta``).
+    """
+
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+    compliant_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    hinge_stiffness: float = 0.0
+    spring_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    spring_stiffness: float = 0.0
 
 
 @dataclass
@@ -123,6 +150,9 @@ class ArmEnv(EnvBase):
     """
 
     task_name: str = "arm"  # TaskSpec.name; a registered task's name
+    # the third-person camera pictures and videos of the task use (ViewConfig fields: lookat,
+    # distance, azimuth, elevation); empty: ViewConfig's defaults, framed for the Maze
+    view_camera: ClassVar[dict[str, Any]] = {}
 
     def __init__(
         self,
@@ -211,17 +241,6 @@ class ArmEnv(EnvBase):
         """The task's per-step entries (same keys as :meth:`info_spec`), array-likes."""
         return {}
 
-    def planning_contacts(self) -> PlanningContacts:
-        """The props of the current layout a joint-space planner may press (default: none,
-        every prop is an obstacle), and the props' mocap poses at rest."""
-        return PlanningContacts(
-            geoms=np.zeros(0, dtype=np.int64),
-            stiffness=np.zeros(0),
-            hinged=False,
-            mocap_pos=self.data.mocap_pos.copy(),
-            mocap_quat=self.data.mocap_quat.copy(),
-        )
-
     def goal_spec(self) -> dict[tuple[str, str], TensorSpec]:
         """Specs of the goal entries, keyed by full keys under ``keys.GOAL``."""
         return {}
@@ -241,6 +260,22 @@ class ArmEnv(EnvBase):
     def place_at_goal(self) -> None:
         """Put the scene in its goal state: props at rest, the arm at a goal configuration."""
         raise NotImplementedError(f"task {self.task_name!r} has no goal configuration")
+
+    def goal_marker(self) -> tuple[np.ndarray, float] | None:
+        """Where pictures draw the goal: position (3,) m and radius m (the success radius).
+
+        The default is the goal's end-effector position with ``cfg.success_pos`` (0.03 m if
+        the config has none); None for a task without ``keys.GOAL_POS``.
+        """
+        goal = self.goal_entries()
+        if keys.GOAL_POS not in goal:
+            return None
+        pos = np.asarray(goal[keys.GOAL_POS], dtype=np.float64)
+        return pos, float(getattr(self.cfg, "success_pos", 0.03))
+
+    def planning_scene(self) -> PlanningScene:
+        """The props for the data collection's collision checks: as they stand now, rigid."""
+        return PlanningScene(self.data.mocap_pos.copy(), self.data.mocap_quat.copy())
 
     # ------------------------------------------------------------------ the task record
     @property
@@ -501,4 +536,4 @@ def _under(root: str, entries: dict) -> dict:
     return out
 
 
-__all__ = ["ENVS", "ArmConfig", "ArmEnv"]
+__all__ = ["ENVS", "ArmConfig", "ArmEnv", "PlanningScene"]

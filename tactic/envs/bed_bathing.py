@@ -71,9 +71,8 @@ import torch
 from torchrl.data import Categorical, Unbounded
 
 from tactic import keys
-from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PlanningScene
 from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
-from tactic.envs.task import PlanningContacts
 from tactic.eval.metrics import wipe_coverage
 from tactic.geometry import mat_to_quat, rotation_angle
 from tactic.robots import Robot
@@ -522,17 +521,13 @@ class BedBathingEnv(ArmEnv):
             sponge_geom=model.geom(SPONGE).id,
         )
 
-    def planning_contacts(self) -> PlanningContacts:
-        """The person is pressable (a spring of ``k_tissue``); the bed and rail are rigid."""
-        sc = self.cfg.scene
-        geoms = np.asarray(self.ix.person_geoms)
-        return PlanningContacts(
-            geoms=geoms,
-            stiffness=np.full(len(geoms), sc.k_tissue),
-            hinged=False,
-            mocap_pos=self.data.mocap_pos.copy(),
-            mocap_quat=self.data.mocap_quat.copy(),
-        )
+    def planning_scene(self) -> PlanningScene:
+        """The bed and the person at rest; the person is pressable (a linear spring of
+        ``k_tissue``), the bed and the rail are rigid."""
+        scene = super().planning_scene()
+        scene.spring_geoms = np.asarray(self.ix.person_geoms).copy()
+        scene.spring_stiffness = float(self.cfg.scene.k_tissue)
+        return scene
 
     # ------------------------------------------------------------------ layout
     def sample_layout(self, rng: np.random.Generator) -> dict:

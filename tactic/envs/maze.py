@@ -50,9 +50,8 @@ import torch
 from torchrl.data import Unbounded
 
 from tactic import keys
-from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PlanningScene
 from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
-from tactic.envs.task import PlanningContacts
 from tactic.geometry import mat_to_quat, rotation_angle
 from tactic.robots import Robot
 
@@ -245,20 +244,6 @@ class MazeEnv(ArmEnv):
             pole_geoms=pole_geoms(model, n),
             pole_joints=np.array(hinges, dtype=int),
             goal_site=model.site(GOAL_SITE).id,
-        )
-
-    def planning_contacts(self) -> PlanningContacts:
-        """The poles may be pressed (hinged, of the scene's ``pole_stiffness``), upright at
-        the layout's bases."""
-        pos = self.data.mocap_pos.copy()
-        pos[self.ix.pole_mocap] = self.layout["poles"]
-        geoms = np.asarray(self.ix.pole_geoms)
-        return PlanningContacts(
-            geoms=geoms,
-            stiffness=np.full(len(geoms), float(self.cfg.scene.pole_stiffness)),
-            hinged=True,
-            mocap_pos=pos,
-            mocap_quat=self.data.mocap_quat.copy(),
         )
 
     # ------------------------------------------------------------------ layout
@@ -482,6 +467,15 @@ class MazeEnv(ArmEnv):
     def place_at_goal(self) -> None:
         self.place_poles(self.pole_home)
         self.set_arm(self.goal_q)
+
+    def planning_scene(self) -> PlanningScene:
+        """The layout's poles upright at their bases (also in the dynamic variant), each a
+        compliant prop with the scene's nominal hinge stiffness."""
+        scene = super().planning_scene()
+        scene.mocap_pos[self.ix.pole_mocap] = self.layout["poles"]
+        scene.compliant_geoms = self.ix.pole_geoms.copy()
+        scene.hinge_stiffness = float(self.cfg.scene.pole_stiffness)
+        return scene
 
     # ------------------------------------------------------------------ diagnostics
     def straight_line_collides(self, n_points: int = 60) -> bool:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -30,6 +28,9 @@ class TaskSpec:
         skin: the robot's taxel layout, so a controller loads the same skin as the task.
         checkpoints: the subfolder of a checkpoint directory with the learned models of this
             task (:func:`tactic.checkpoints.resolve_checkpoint`); None: the top level.
+        planner: planner settings tuned for this task on seeds that are not evaluation
+            seeds, then frozen (:mod:`tactic.planners.overrides`): every controller built for
+            the task starts from them; an explicit configuration or ``--set`` goes on top.
     """
 
     name: str
@@ -43,6 +44,8 @@ class TaskSpec:
     goal_keys: tuple = field(default_factory=tuple)
     skin: str | None = None  # taxel layout name (tactic.robots.SKIN_LAYOUTS); None: default
     checkpoints: str | None = None  # checkpoint subfolder of the task's learned models
+    # the task's tuned planner settings, ((section.field, value), ...) as --set takes them
+    planner: tuple = ()
 
     @property
     def control_hz(self) -> float:
@@ -52,26 +55,3 @@ class TaskSpec:
     def episode_s(self) -> float:
         """Episode cap in seconds."""
         return self.max_steps * self.control_dt
-
-
-@dataclass(frozen=True)
-class PlanningContacts:
-    """What a task tells a joint-space planner (:mod:`tactic.data.rrt`) about its props.
-
-    Props listed in ``geoms`` may be pressed within the planner's force bound; every other
-    prop (and the floor) may not be touched at all.
-
-    Attributes:
-        geoms: (G,) geom ids of the pressable props.
-        stiffness: (G,) their stiffness: N/m for a prop on a linear spring (``hinged``
-            False: ``F = k delta``), or N m/rad for a pole hinged at the floor (``hinged``
-            True: pushed at height ``h`` by ``delta``, ``F = k delta / h^2``).
-        hinged: which of the two force laws the stiffness belongs to.
-        mocap_pos, mocap_quat: (nmocap, 3), (nmocap, 4) the current layout's props at rest.
-    """
-
-    geoms: np.ndarray
-    stiffness: np.ndarray
-    hinged: bool
-    mocap_pos: np.ndarray
-    mocap_quat: np.ndarray

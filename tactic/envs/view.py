@@ -147,17 +147,18 @@ class ThirdPersonView:
 
     def _draw_goal(self, scene: mujoco.MjvScene) -> None:
         """The goal position (a sphere of the success radius) and its orientation's axes."""
-        goal = dict(self.env.goal_entries())
-        if keys.GOAL_WIPE_POINTS in goal:  # a path to wipe: pending points white, done green
-            done = np.asarray(goal.get(keys.GOAL_WIPE_DONE, ()), dtype=bool)
-            for k, p in enumerate(np.asarray(goal[keys.GOAL_WIPE_POINTS], dtype=np.float64)):
+        entries = dict(self.env.goal_entries())
+        if keys.GOAL_WIPE_POINTS in entries:  # a path to wipe: pending points white, done green
+            done = np.asarray(entries.get(keys.GOAL_WIPE_DONE, ()), dtype=bool)
+            for k, p in enumerate(np.asarray(entries[keys.GOAL_WIPE_POINTS], dtype=np.float64)):
                 rgba = WIPED_RGBA if k < len(done) and done[k] else WIPE_RGBA
                 r = self.cfg.wipe_radius
                 _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [r, r, r], p, np.eye(3), rgba)
-        if keys.GOAL_POS not in goal:
+        marker = self.env.goal_marker()
+        if marker is None:
             return
-        p = np.asarray(goal[keys.GOAL_POS], dtype=np.float64)
-        r = float(getattr(self.env.cfg, "success_pos", 0.03))
+        p, r = marker
+        goal = dict(self.env.goal_entries())
         _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [r, r, r], p, np.eye(3), GOAL_RGBA)
         if keys.GOAL_QUAT not in goal:
             return
