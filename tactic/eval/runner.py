@@ -140,9 +140,7 @@ def run_episode(
         td = out
 
 
-def episode_record(
-    tr: EpisodeTrace, dt: float, f_safe: float, f_min: float | None = None
-) -> dict:
+def episode_record(tr: EpisodeTrace, dt: float, f_safe: float, f_min: float | None = None) -> dict:
     """The per-episode row of ``episodes.csv``: dt s control period, f_safe N (FV metric),
     f_min N (the bottom of a wipe band).
 
