@@ -4,19 +4,22 @@ Feasible start/goal pairs for data collection (paper, "Data and Training Protoco
 this planner. It checks configurations on a private copy of an arm environment's model and
 data (the environment's own simulator state is never touched), with the props where the
 task's :meth:`~tactic.envs.arm.ArmEnv.planning_scene` puts them (the Maze: the current
-layout's poles standing upright; Reach: the blocks where they stand).
+layout's poles standing upright; Reach: the blocks where they stand; Bed Bathing: the bed and
+the person at rest).
 
 Two validity modes (:class:`RRTConfig` ``mode``):
 
 - ``"free"``: no contact at all. Any arm-prop, arm-floor or arm-arm (self) penetration makes a
   configuration invalid.
-- ``"contact"``: whole-arm contact with the task's compliant props (the Maze's poles) is
-  permitted within a force bound. A Maze pole is hinged at the floor with a torsional spring
-  of stiffness ``kappa`` (N m/rad); pushed at height ``h`` by ``delta`` metres it exerts
-  about ``F = kappa * delta / h**2`` Newtons. A pole contact is accepted while
-  ``F <= f_bound`` and ``delta <= pen_max`` (deeper overlaps would mean the link has passed
-  through the pole rather than bent it). The floor, self-collisions and rigid props (Reach's
-  blocks) stay forbidden, so on a task without compliant props both modes are the same.
+- ``"contact"``: whole-arm contact with the task's compliant props (the Maze's poles, Bed
+  Bathing's person) is permitted within a force bound. A Maze pole is hinged at the floor
+  with a torsional spring of stiffness ``kappa`` (N m/rad); pushed at height ``h`` by
+  ``delta`` metres it exerts about ``F = kappa * delta / h**2`` Newtons; a prop on a linear
+  spring of ``k`` N/m (the person's body parts) ``F = k * delta``. A contact is accepted
+  while ``F <= f_bound`` and ``delta <= pen_max`` (deeper overlaps would mean the link has
+  passed through the prop rather than pushed it). The floor, self-collisions and rigid props
+  (Reach's blocks, Bed Bathing's bed and rail) stay forbidden, so on a task without
+  compliant props both modes are the same.
 
 The static penetration of an upright pole is only a proxy for the force the compliant pole
 exerts when the arm actually bends it, which is why the data collection tracks the resulting
@@ -126,6 +129,11 @@ class CollisionChecker:
         self._is_pole = np.zeros(m.ngeom, bool)
         self._is_pole[np.asarray(scene.compliant_geoms, dtype=np.int64)] = True
         self.kappa = float(scene.hinge_stiffness)
+        # props on a linear spring (F = k delta) are compliant too
+        self._is_spring = np.zeros(m.ngeom, bool)
+        self._is_spring[np.asarray(scene.spring_geoms, dtype=np.int64)] = True
+        self._is_pole |= self._is_spring
+        self.k_spring = float(scene.spring_stiffness)
         # arm-arm body pairs overlapping at the zero configuration are part of the model's
         # hull design (e.g. base and shoulder), not self-collisions
         self._self_ok: set[tuple[int, int]] = set()
@@ -152,13 +160,16 @@ class CollisionChecker:
                 kind = "other"
             if kind in kinds:
                 if kind == "pole":
-                    out.append((b1, b2, kind, -float(c.dist), float(c.pos[2])))
+                    spring = bool(self._is_spring[g1] or self._is_spring[g2])
+                    out.append((b1, b2, kind, -float(c.dist), float(c.pos[2]), spring))
                 else:
                     out.append((min(b1, b2), max(b1, b2), kind))
         return out
 
-    def pole_force(self, pen: float, height: float) -> float:
+    def pole_force(self, pen: float, height: float, spring: bool = False) -> float:
         """Estimated force (N) of an upright pole overlapped by ``pen`` m at ``height`` m."""
+        if spring:  # a prop on a linear spring (the height plays no part)
+            return self.k_spring * pen
         return self.kappa * pen / max(height, self.cfg.h_min) ** 2
 
     def valid(self, q: np.ndarray) -> bool:
@@ -172,12 +183,12 @@ class CollisionChecker:
             elif kind == "other":
                 return False
             else:
-                pen, h = c[3], c[4]
+                pen, h, spring = c[3], c[4], c[5]
                 if pen <= 0:
                     continue
                 if self.cfg.mode == "free":
                     return False
-                if pen > self.cfg.pen_max or self.pole_force(pen, h) > self.cfg.f_bound:
+                if pen > self.cfg.pen_max or self.pole_force(pen, h, spring) > self.cfg.f_bound:
                     return False
         return True
 
@@ -374,13 +385,18 @@ def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
 
     The env is a task with an end-effector goal: ``env.layout`` holds ``q_start`` and
     ``q_goal`` (n_dof,) rad, and ``env.goal_pos`` (3,) m and ``env.goal_rot`` (3, 3) are the
-    target pose (the Maze, Reach).
+    target pose (the Maze, Reach; Bed Bathing: its first subgoal).
 
     Endpoints are repaired first (:func:`repair`): the goal is a task-space pose, so an
     invalid ``q_goal`` may be replaced by a valid configuration whose end-effector stays within
     ``goal_pos_tol`` / ``goal_rot_tol`` of the target; an invalid start by a valid neighbour
     (the path then begins at the true ``q_start``: leaving the initial overlap is the
     first segment). The environment's simulator state is not modified.
+
+    A layout whose goal is a sequence (``"q_subgoals"`` (G, n_dof), the first being
+    ``"q_goal"``: Bed Bathing's approach and wipe points) gets a path that goes on through the
+    others; the task made those steps (the wipe, in contact by design), so they are not
+    checked.
     """
     import torch
 
@@ -421,6 +437,9 @@ def plan(env, cfg: RRTConfig | None = None, seed: int = 0) -> PlanResult:
         res.seconds = time.perf_counter() - t0
         if res.path is not None and s is not q_s:
             res.path = np.concatenate([q_s[None], res.path])
+        more = env.layout.get("q_subgoals")
+        if res.path is not None and more is not None and len(more) > 1:
+            res.path = np.concatenate([res.path, np.asarray(more, float)[1:]])
     res.start_repaired = s is not q_s
     res.goal_repaired = g is not q_g
     res.info["mode"] = cfg.mode

@@ -9,6 +9,7 @@ from __future__ import annotations
 from torchrl.envs import EnvBase
 
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
+from tactic.envs.bed_bathing import BedBathingConfig, BedBathingEnv  # registers "bed-bathing"
 from tactic.envs.maze import MazeConfig, MazeEnv, make_maze  # registers "maze", "maze-dynamic"
 from tactic.envs.reach import ReachConfig, ReachEnv, make_reach  # registers "reach"
 from tactic.envs.task import TaskSpec
@@ -28,6 +29,8 @@ __all__ = [
     "ENVS",
     "ArmConfig",
     "ArmEnv",
+    "BedBathingConfig",
+    "BedBathingEnv",
     "MazeConfig",
     "MazeEnv",
     "ReachConfig",
