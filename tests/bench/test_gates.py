@@ -199,3 +199,58 @@ def test_gates_with_no_replay_skip_the_ranking_only():
                           every=3, progress=False, mppi=MPPIConfig(n_particles=12))  # fmt: skip
     assert r["states"] == 2 and r["replayed_per_state"] == 0 and "ranking" not in r
     assert r["influence"]["states"] == 2 and "ee_pos" in r["influence"]
+
+
+def _sweep_states(n_states=6, n=30, seed=0):
+    """States whose goal term is the outcome and whose value term is anti-correlated noise."""
+    g = torch.Generator().manual_seed(seed)
+    scores, outcomes = [], []
+    for _ in range(n_states):
+        dist = torch.rand(n, generator=g, dtype=torch.float64)
+        goal = 2.0 * dist  # ranks the candidates like the outcome
+        value = -dist + 0.1 * torch.rand(n, generator=g, dtype=torch.float64)
+        other = torch.rand(n, generator=g, dtype=torch.float64)
+        scores.append({"full/goal": goal, "full/value": value, "full/total": goal + value + other})
+        force = np.where(dist.numpy() < 0.2, 50.0, 1.0)  # the nearest candidates press hard
+        outcomes.append({"idx": torch.arange(n), "goal_dist": dist.numpy(), "max_force": force})
+    return scores, outcomes
+
+
+def test_weight_sweep_matches_a_hand_computation_and_prefers_the_informative_term():
+    from tactic.planners.mppi import mppi_weights
+
+    scores, outcomes = _sweep_states()
+    r = gates.weight_sweep(scores, outcomes, {"goal": [0, 1, 4], "value": [0, 1]}, 0.1,
+                           force_slack=1e9)  # fmt: skip
+    assert r["states"] == 6 and len(r["points"]) == 6 and r["replayed_per_state"] == 30
+    assert r["current"]["factors"] == {"goal": 1.0, "value": 1.0}
+    assert r["best"]["factors"] == {"goal": 4.0, "value": 0.0}  # more outcome, no noise
+    # by hand, the point (goal 0, value 1): J - goal
+    regret = []
+    for sc, o in zip(scores, outcomes, strict=True):
+        w = mppi_weights(sc["full/total"] - sc["full/goal"], 0.1)
+        regret.append(float(w @ torch.as_tensor(o["goal_dist"])) - o["goal_dist"].min())
+    point = next(p for p in r["points"] if p["factors"] == {"goal": 0.0, "value": 1.0})
+    assert point["goal_regret"]["mean"] == pytest.approx(np.mean(regret))
+    assert point["spearman_goal"]["mean"] < r["best"]["spearman_goal"]["mean"]
+    assert r["best"]["goal_regret"]["mean"] < r["current"]["goal_regret"]["mean"] < 0.5
+
+
+def test_weight_sweep_does_not_buy_reach_with_force():
+    scores, outcomes = _sweep_states()
+    r = gates.weight_sweep(scores, outcomes, {"goal": [1, 8]}, 0.1, force_slack=1.1)
+    # the sharper goal weight reaches nearer but onto the hard-pressing candidates
+    sharp = next(p for p in r["points"] if p["factors"]["goal"] == 8.0)
+    assert sharp["max_force"] > 1.1 * r["current"]["max_force"]
+    assert r["best"]["factors"] == {"goal": 1.0}
+    with pytest.raises(KeyError, match="planner's terms"):
+        gates.weight_sweep(scores, outcomes, {"ee_pos": [1]}, 0.1)
+
+
+def test_cli_sweep_needs_replayed_candidates(capsys):
+    from tactic.cli.bench import main
+
+    with pytest.raises(SystemExit):
+        main(["world-model-gates", "--controller", "tactic-k", "--candidates", "0",
+              "--sweep", "goal=1,2"])  # fmt: skip
+    assert "--candidates > 0" in capsys.readouterr().err
