@@ -43,6 +43,7 @@ The four image keys are absent with ``images=False``.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -287,6 +288,28 @@ def split_episodes(
     return sorted(train), sorted(val)
 
 
+def subset_episodes(
+    ids: Sequence[int], kinds: Sequence[str], fraction: float, seed: int
+) -> list[int]:
+    """A seeded ``fraction`` of the episodes ``ids``, taken per kind (``kinds`` is indexed by
+    episode number), at least one of each kind.
+
+    The subsets are nested: for one seed, the episodes of a smaller fraction are among those
+    of every larger one, so a data-scaling curve adds data rather than redrawing it.
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"train_fraction must be in (0, 1], got {fraction}")
+    if fraction == 1:
+        return sorted(ids)
+    rng = np.random.default_rng(seed + 1)  # not the split's stream
+    out = []
+    for kind in sorted({kinds[i] for i in ids}):
+        mine = np.array(sorted(i for i in ids if kinds[i] == kind))
+        mine = mine[rng.permutation(len(mine))]
+        out += mine[: max(1, math.ceil(fraction * len(mine) - 1e-9))].tolist()
+    return sorted(out)
+
+
 class EpisodeDataModule(pl.LightningDataModule):
     """Windows of an offline dataset, split into train / val by episode.
 
@@ -300,6 +323,9 @@ class EpisodeDataModule(pl.LightningDataModule):
         horizon: H, prediction rows of a window.
         batch_size: windows per batch.
         val_fraction: fraction of each kind's episodes used for validation.
+        train_fraction: train on this seeded fraction of each kind's training episodes
+            (:func:`subset_episodes`, nested across fractions); validation is unchanged, so
+            models trained on less data are scored on the same episodes.
         kinds: episode kinds to use (default: all).
         images: load RGB-D, segmentation and proximity images.
         stride: rows between training window starts (random phase per epoch).
@@ -326,6 +352,7 @@ class EpisodeDataModule(pl.LightningDataModule):
         horizon: int = 8,  # H
         batch_size: int = 32,  # B
         val_fraction: float = 0.1,
+        train_fraction: float = 1.0,
         kinds: list[str] | None = None,
         images: bool = True,
         stride: int = 1,
@@ -357,6 +384,7 @@ class EpisodeDataModule(pl.LightningDataModule):
         self.episode_ids = [all_names.index(n) for n in self.store.names]
         kinds_of = [e["kind"] for e in self.store.entries]
         self.train_episodes, self.val_episodes = split_episodes(kinds_of, val_fraction, seed)
+        self.train_episodes = subset_episodes(self.train_episodes, kinds_of, train_fraction, seed)
         too_short = [
             n for n, r in zip(self.store.names, self.store.rows, strict=True) if r < self.window
         ]

@@ -6,7 +6,7 @@ import torch
 
 from tactic import keys
 from tactic.data import EPISODE, STEP, EpisodeDataModule, WindowDataset, WindowSampler
-from tactic.data.datamodule import split_episodes, window_starts
+from tactic.data.datamodule import split_episodes, subset_episodes, window_starts
 from tactic.data.storage import EpisodeStore
 from tactic.testing.data import make_synthetic_dataset
 
@@ -63,6 +63,33 @@ def test_split_is_by_episode_and_keeps_both_kinds():
     assert not set(train) & set(val) and sorted(train + val) == list(range(20))
     assert {kinds[i] for i in val} == {"expert", "random"} and len(val) == 4
     assert split_episodes(kinds, 0.2, seed=0) == (train, val)
+
+
+def test_training_subsets_are_nested_per_kind_and_keep_validation():
+    kinds = ["expert"] * 30 + ["random"] * 30
+    train, val = split_episodes(kinds, 0.1, seed=0)
+    subsets = {f: subset_episodes(train, kinds, f, seed=0) for f in (0.01, 0.33, 0.66, 1.0)}
+    assert subsets[1.0] == train
+    for small, large in ((0.01, 0.33), (0.33, 0.66), (0.66, 1.0)):
+        assert set(subsets[small]) < set(subsets[large])  # more data adds, never redraws
+    for f, ids in subsets.items():
+        for kind in ("expert", "random"):
+            n_kind = sum(kinds[i] == kind for i in train)
+            assert sum(kinds[i] == kind for i in ids) == max(1, int(np.ceil(f * n_kind - 1e-9)))
+    assert subset_episodes(train, kinds, 0.33, seed=1) != subsets[0.33]
+    with pytest.raises(ValueError, match="train_fraction"):
+        subset_episodes(train, kinds, 0.0, seed=0)
+
+
+def test_datamodule_trains_on_a_fraction_and_validates_on_the_same_episodes(dataset):
+    full = EpisodeDataModule(str(dataset), batch_size=2, val_fraction=0.34, seed=1)
+    half = EpisodeDataModule(str(dataset), batch_size=2, val_fraction=0.34, seed=1,
+                             train_fraction=0.5)  # fmt: skip
+    assert half.val_episodes == full.val_episodes
+    assert set(half.train_episodes) < set(full.train_episodes)
+    train_eps = set(np.asarray(half.episode_ids)[half.train_episodes].tolist())
+    for b in half.train_dataloader():
+        assert set(b[EPISODE][:, 0].tolist()) <= train_eps
 
 
 def test_datamodule_batch_format(dataset):
