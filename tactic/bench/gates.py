@@ -551,7 +551,8 @@ def weight_sweep(
     = the planner's N) for the planner's exact weighting.
 
     Returns:
-        ``{"points": [{factors, goal_regret, max_force, spearman_goal}...], "current": ...,
+        ``{"points": [{factors, goal_regret, regret_vs_current, max_force, spearman_goal}...],
+        "current": ...,
         "best": ..., "uniform_regret": ..., "states": n}``.
     """
     import itertools
@@ -576,7 +577,7 @@ def weight_sweep(
             )
         )
     uniform = float(np.mean([float(g.mean() - g.min()) for _, _, g, _ in states]))
-    points = []
+    points, per_state = [], []
     for factors in itertools.product(*(grid[k] for k in names)):
         f = dict(zip(names, (float(x) for x in factors), strict=True))
         regret, force, rho = [], [], []
@@ -594,11 +595,16 @@ def weight_sweep(
                 "spearman_goal": summarize(rho),
             }
         )
+        per_state.append(np.asarray(regret))
     current = (
         next(p for p in points if all(v == 1.0 for v in p["factors"].values()))
         if all(1.0 in grid[k] for k in names)
         else None
     )
+    if current is not None:  # paired by state: negative = less regret than the current weights
+        base = per_state[points.index(current)]
+        for p, r in zip(points, per_state, strict=True):
+            p["regret_vs_current"] = summarize(r - base)
     limit = force_slack * current["max_force"] if current else float("inf")
     allowed = [p for p in points if p["max_force"] <= limit] or points
     best = min(allowed, key=lambda p: p["goal_regret"]["mean"])

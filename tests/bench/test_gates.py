@@ -234,6 +234,11 @@ def test_weight_sweep_matches_a_hand_computation_and_prefers_the_informative_ter
     assert point["goal_regret"]["mean"] == pytest.approx(np.mean(regret))
     assert point["spearman_goal"]["mean"] < r["best"]["spearman_goal"]["mean"]
     assert r["best"]["goal_regret"]["mean"] < r["current"]["goal_regret"]["mean"] < 0.5
+    paired = r["best"]["regret_vs_current"]
+    assert paired["mean"] == pytest.approx(
+        r["best"]["goal_regret"]["mean"] - r["current"]["goal_regret"]["mean"]
+    )
+    assert r["current"]["regret_vs_current"]["mean"] == 0.0
 
 
 def test_weight_sweep_does_not_buy_reach_with_force():
