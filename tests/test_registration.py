@@ -104,3 +104,19 @@ def test_a_preset_registered_from_outside():
             preset("three")
     finally:
         PRESETS.unregister("two")
+
+
+def test_every_suite_names_registered_controllers_and_tasks():
+    from tactic.envs import ENVS
+    from tactic.eval.suites import SUITES, suite_runs
+    from tactic.planners.controller import CONTROLLERS
+
+    for name in SUITES:
+        runs = suite_runs(name, base_task="maze")
+        assert runs, name
+        for r in runs:
+            assert r.controller in CONTROLLERS, (name, r)
+            assert r.task in ENVS, (name, r)
+    reach = suite_runs("reach-hybrid", base_task="maze")
+    assert {r.task for r in reach} == {"reach"}
+    assert [r.label for r in reach][:2] == ["vjepa-cem@reach", "vjepa-cem-hybrid@reach"]

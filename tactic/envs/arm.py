@@ -125,7 +125,9 @@ class ArmConfig:
     max_steps: int = 1200  # 30 s episodes
     f_safe: float = 15.0  # N, F_safe: per-taxel safe force
     f_min: float = 2.0  # N, f_min: active-contact threshold (mask disks, shaping)
-
+    # planner settings tuned for the task on non-evaluation seeds, ((section.field, value),
+    # ...) as ``tactic eval --set`` takes them; they reach every controller via TaskSpec.planner
+    planner: tuple = ()
 
 
 class PoseGoalMixin:
@@ -147,6 +149,7 @@ class PoseGoalMixin:
             keys.GOAL_QUAT: mat_to_quat(self.goal_rot),
             keys.GOAL_Q: self.goal_q,
         }
+
 
 class ArmEnv(EnvBase):
     """An arm with a skin in a MuJoCo scene, producing the keys of :mod:`tactic.keys`.
@@ -315,6 +318,7 @@ class ArmEnv(EnvBase):
             max_steps=cfg.max_steps,
             goal_keys=tuple(self.goal_spec()),
             checkpoints=getattr(cfg, "checkpoints", None),
+            planner=tuple(cfg.planner),
         )
 
     # ------------------------------------------------------------------ specs

@@ -162,3 +162,24 @@ def maze_sanity() -> list[SuiteTable]:
             ("joint-p", "straight-ee", "tactic-k", "tactic-k-nocasa", "tactic-k-noqp"),
         ),
     ]
+
+
+@SUITES.register(
+    "reach-hybrid",
+    description="a pretrained world model with and without the kinematic goal cost (Reach)",
+)
+def reach_hybrid() -> list[SuiteTable]:
+    """The paper's hybrid V-JEPA 2 experiment on Tabletop Reach: the V-JEPA 2-AC predictor
+    planned on its latent goal cost alone and with the end-effector goal cost added
+    (:class:`~tactic.planners.hybrid_goal.HybridGoalCost`), under CEM (the V-JEPA 2-AC
+    planner) and our MPPI. For the data-efficiency claim run it once per predictor
+    (``--checkpoints DIR`` holding a predictor fine-tuned on a fraction of the data:
+    ``--data.init_args.train_fraction``) and compare the reports."""
+    return [
+        SuiteTable(
+            "Latent goal cost vs hybrid (paper: V-JEPA 2-AC vs + kinematic goal cost)",
+            ("vjepa-cem", "vjepa-cem-hybrid", "vjepa-mppi", "vjepa-mppi-hybrid"),
+            "reach",
+        ),
+    ]
+
