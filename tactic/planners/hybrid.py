@@ -405,8 +405,7 @@ def predicted_force_cost(
     q_full = torch.cat([q_first, q_roll], dim=1)  # (N, H + 1, n)
     n = q_full.shape[-1]
     ref = q_full.gather(1, onset.clamp(max=H)[..., None].expand(N, K, n))  # (N, K, n)
-    _, n_out = robot.taxel_poses(ref)  # (N, K, K, 3): every taxel at every taxel's onset q
-    normals = -torch.diagonal(n_out, dim1=1, dim2=2).transpose(1, 2)  # (N, K, 3)
+    normals = -robot.taxel_normals_at(ref)  # (N, K, 3): each taxel at its own onset q
     idx = torch.arange(K, device=prob.device)
     _, _, jn = robot.planning_kinematics(q_roll, idx, normals[:, None])  # (N, H, K, n)
     dx = (jn * dq[..., None, :]).sum(-1)  # (N, H, K) normal motion of step i, m

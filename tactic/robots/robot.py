@@ -479,6 +479,24 @@ class Robot(torch.nn.Module):
         p, n, _ = self._taxels_from_frames(*self.link_frames(q), idx)
         return p, n
 
+    def taxel_normals_at(self, q: torch.Tensor, idx=None) -> torch.Tensor:
+        """Outward unit normal of each taxel at its own configuration, (..., K, 3).
+
+        ``q`` (..., K, n) holds one configuration per taxel (taxel ``k`` of ``idx``, or of the
+        skin, at ``q[..., k, :]``): the diagonal of ``taxel_poses(q)[1]`` without computing
+        every taxel at every configuration (K^2 work: 85k taxel frames per particle for a
+        291-taxel skin).
+        """
+        link, _, nrm, _ = self._select(idx)
+        K = link.shape[0]
+        if q.shape[-2] != K:
+            raise ValueError(
+                f"need one configuration per taxel ({K}), got q of shape {tuple(q.shape)}"
+            )
+        R, _ = self.link_frames(q)  # (..., K, n_links, 3, 3)
+        Rk = R[..., torch.arange(K, device=link.device), link, :, :]  # (..., K, 3, 3)
+        return (Rk @ nrm[:, :, None])[..., 0]
+
     def taxel_jacobians(self, q: torch.Tensor, idx=None) -> torch.Tensor:
         """Translational Jacobians at the taxel centres, (..., K, 3, n)."""
         return self.taxel_kinematics(q, idx)[2]

@@ -171,6 +171,25 @@ def test_general_axis_path_equals_the_z_axis_fast_path(robot):
         np.testing.assert_allclose(a, b, atol=1e-12)
 
 
+def test_taxel_normals_at_their_own_configurations_are_the_diagonal_of_taxel_poses(robot):
+    import copy
+
+    q = torch.tensor(_random_q(robot, 2 * robot.n_taxels, seed=3)).reshape(2, robot.n_taxels, 7)
+    _, every = robot.taxel_poses(q)  # (2, K, K, 3): every taxel at every configuration
+    diagonal = torch.diagonal(every, dim1=1, dim2=2).transpose(1, 2)
+    assert torch.equal(robot.taxel_normals_at(q), diagonal)
+    idx = torch.tensor([2, 11, 20])
+    _, sub = robot.taxel_poses(q[:, idx], idx)
+    assert torch.equal(
+        robot.taxel_normals_at(q[:, idx], idx), torch.diagonal(sub, dim1=1, dim2=2).transpose(1, 2)
+    )
+    general = copy.deepcopy(robot)
+    general._z_axes = False
+    torch.testing.assert_close(general.taxel_normals_at(q), diagonal, atol=1e-12, rtol=0)
+    with pytest.raises(ValueError, match="one configuration per taxel"):
+        robot.taxel_normals_at(q[:, :5])
+
+
 def test_jacobian_matches_finite_differences(robot):
     q = torch.tensor(_random_q(robot, 4, seed=3))
     J = robot.taxel_jacobians(q)
