@@ -47,6 +47,8 @@ GOAL_Q = (GOAL, "q")  # float32 (n,), a joint configuration reaching the target 
 # entries above then hold the active point's target (the subgoal being followed)
 GOAL_WIPE_POINTS = (GOAL, "wipe_points")  # float32 (K, 3) points on the skin, m
 GOAL_WIPE_DONE = (GOAL, "wipe_done")  # float32 (K,), 1 where a point has been wiped
+# a goal that is a particle set (Granular): the target pile's sphere centres
+GOAL_PARTICLES = (GOAL, "particles")  # float32 (N, 3), target particle positions, m
 
 # action
 ACTION = "action"  # float32 (n,), commanded joint velocity in rad/s
@@ -68,6 +70,10 @@ WIPE_COVERAGE = (INFO, "wipe_coverage")  # float32 (1,), fraction of the wipe po
 TOOL_FORCE = (INFO, "tool_force")  # float32 (1,), normal force of the tool on the wiped limb, N
 PERSON_FORCE = (INFO, "person_force")  # float32 (1,), largest push of one robot body on them, N
 PERSON_FORCE_VIOLATION = (INFO, "person_force_violation")  # bool (1,), PERSON_FORCE above F_safe
+# a task with particles (Granular): the simulator's sphere centres (privileged state, for
+# metrics and particle readouts; no controller observes it). GOAL_DIST is then the Chamfer
+# distance of these to GOAL_PARTICLES, m
+PARTICLES = (INFO, "particles")  # float32 (N, 3), particle positions, m
 
 # per-step quantities the planner computes once and shares with rollout models (they are
 # written to a shallow copy of the state; a model that does not know them ignores them)

@@ -5,12 +5,16 @@ tried, each with its own layout seed (:func:`episode_seed`):
 
 1. reset the task with the attempt's seed; plan a contact-permitting joint-space path from
    the start to the goal with RRT-Connect (:mod:`tactic.data.rrt`); no path within the
-   budget: next attempt (the start/goal pair is not known to be feasible);
+   budget: next attempt (the start/goal pair is not known to be feasible). A driver whose
+   entry says ``path=False`` (Granular's pushing drivers, :mod:`tactic.data.push`) gets no
+   path and no plan is made;
 2. drive the arm in closed loop on an image-free copy of the environment: the expert driver
    (default ``track``: the path tracked by a joint-velocity P-controller; or ``tactic-k``, a
-   controller passed in by the caller) or random play (drivers are looked up in
-   :data:`tactic.data.drivers.DRIVERS`); an expert attempt that does not reach the goal
-   is rejected (only successful expert episodes are kept);
+   controller passed in by the caller) or random play (``cfg.random``; drivers are looked up
+   in :data:`tactic.data.drivers.DRIVERS`); an expert attempt that does not reach the goal
+   is rejected (only successful expert episodes are kept), unless its driver's entry says
+   ``success_only=False`` (Granular's scripted pushes: progress toward the pile is the
+   demonstration, whether or not the pile is complete when the episode ends);
 3. replay the executed commands on the rendering environment, recording every observation
    (RGB-D, segmentation, proximity mask, taxel forces, proprioception), the goal, the flags
    and the progress variables; the replay is checked to reproduce the simulated joint
@@ -49,7 +53,7 @@ import numpy as np
 from tactic.data.drivers import DRIVERS
 from tactic.data.metadata import dataset_metadata
 from tactic.data.presets import PRESETS, CollectConfig, config_from_dict, episode_seed, preset
-from tactic.data.schema import IMAGE_KEYS, KINDS, PROGRESS, ROW_KEYS
+from tactic.data.schema import IMAGE_KEYS, KINDS, PROGRESS, ROW_KEYS, TASK_ROW_KEYS
 from tactic.data.stats import write_stats
 from tactic.data.storage import (
     META_FILE,
@@ -123,6 +127,8 @@ def rows_to_episode(rows: list, actions: list, images: bool):
     # ACTION and PROGRESS are added below
     select = [k for k in ROW_KEYS if k not in (keys.ACTION, PROGRESS)]
     select += list(IMAGE_KEYS) if images else []
+    present = rows[0].keys(True)
+    select += [k for k in TASK_ROW_KEYS if k in present]  # a task's own entries (particles)
     td = torch.stack([r.select(*select) for r in rows])
     n = td.batch_size[0]
     n_dof = td.get(keys.Q).shape[-1]
@@ -179,9 +185,10 @@ class Collector:
     def __init__(self, cfg: CollectConfig, controller: Callable | None = None) -> None:
         from tactic.envs import make
 
-        if DRIVERS.entry(cfg.expert).meta.get("kind") != "expert":
-            experts = [n for n, e in DRIVERS.items() if e.meta.get("kind") == "expert"]
-            raise KeyError(f"unknown expert driver {cfg.expert!r}; known: {sorted(experts)}")
+        for kind, name in (("expert", cfg.expert), ("random", cfg.random)):
+            if DRIVERS.entry(name).meta.get("kind") != kind:
+                known = [n for n, e in DRIVERS.items() if e.meta.get("kind") == kind]
+                raise KeyError(f"unknown {kind} driver {name!r}; known: {sorted(known)}")
         self.cfg = cfg
         self.sim = make(cfg.task, seed=cfg.seed, images=False)
         self.rec = (
@@ -191,8 +198,9 @@ class Collector:
         )
         self.drivers = {
             "expert": build_driver(cfg.expert, cfg, self.sim, controller),
-            "random": build_driver("random", cfg, self.sim),
+            "random": build_driver(cfg.random, cfg, self.sim),
         }
+        self.driver_names = {"expert": cfg.expert, "random": cfg.random}
 
     def close(self) -> None:
         self.sim.close()
@@ -251,6 +259,8 @@ class Collector:
         name = episode_name(kind, index)
         steps = round(cfg.seconds(kind) / env.cfg.control_dt)
         driver = self.drivers[kind]
+        meta = DRIVERS.entry(self.driver_names[kind]).meta
+        needs_path, success_only = meta.get("path", True), meta.get("success_only", True)
         attempts = []
         t_plan = t_sim = 0.0
         for attempt in range(cfg.max_attempts):
@@ -259,21 +269,24 @@ class Collector:
             env.cfg.max_steps = steps
             env.set_seed(seed)
             td0 = env.reset()
-            t0 = time.perf_counter()
-            res = plan(env, cfg.planner, seed=seed)
-            t_plan += time.perf_counter() - t0
-            row = {"attempt": attempt, "seed": seed, "planned": res.success}
-            if not res.success:
+            res = None
+            if needs_path:
+                t0 = time.perf_counter()
+                res = plan(env, cfg.planner, seed=seed)
+                t_plan += time.perf_counter() - t0
+            # a driver without a path needs no plan: its attempts count as planned
+            row = {"attempt": attempt, "seed": seed, "planned": res is None or res.success}
+            if not row["planned"]:
                 attempts.append(row)
                 continue
-            driver.reset(env, res.path, rng)
+            driver.reset(env, None if res is None else res.path, rng)
             t0 = time.perf_counter()
             sim_rows, actions = self._rollout(env, td0, driver, steps)
             t_sim += time.perf_counter() - t0
             success = bool(sim_rows[-1].get(keys.SUCCESS).item())
             row.update(success=success, steps=len(actions))
             attempts.append(row)
-            if kind == "expert" and not success:
+            if kind == "expert" and success_only and not success:
                 continue
             break
         else:
@@ -305,7 +318,7 @@ class Collector:
             "index": index,
             "seed": seed,
             "attempt": attempt,
-            "driver": cfg.expert if kind == "expert" else "random",
+            "driver": self.driver_names[kind],
             "success": success,
             "steps": len(actions),
             "duration_s": len(actions) * env.cfg.control_dt,
@@ -314,19 +327,27 @@ class Collector:
             "final_goal_distance": float(td.get(keys.GOAL_DIST)[-1]),
             "replay_max_dq": dq,
             "attempts": attempts,
-            "plan": {
-                "iters": res.iters,
-                "checks": res.checks,
-                "seconds": res.seconds,
-                "start_repaired": res.start_repaired,
-                "goal_repaired": res.goal_repaired,
-                "length_rad": res.length(),
-                "path": res.path,
-            },
+            "plan": plan_info(res),
             "layout": {k: v for k, v in env.layout.items()},
             "driver_params": driver_params(driver),
         }
         return info, td, {"plan_s": t_plan, "sim_s": t_sim, "record_s": t_rec}
+
+
+def plan_info(res) -> dict | None:
+    """The ``plan`` entry of ``episode.json``: the RRT result, or None for a driver without a
+    path (:data:`~tactic.data.drivers.DRIVERS` entry ``path=False``)."""
+    if res is None:
+        return None
+    return {
+        "iters": res.iters,
+        "checks": res.checks,
+        "seconds": res.seconds,
+        "start_repaired": res.start_repaired,
+        "goal_repaired": res.goal_repaired,
+        "length_rad": res.length(),
+        "path": res.path,
+    }
 
 
 def store_episode(root: Path, info: dict, td: TensorDict | None, timing: dict) -> dict:

@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from tactic.data.drivers import RandomPlayConfig, TrackConfig
+from tactic.data.push import PushConfig
 from tactic.data.rrt import RRTConfig
 from tactic.data.schema import KINDS
 from tactic.registry import Registry
@@ -40,12 +41,14 @@ class CollectConfig:
     image_size: int = 64  # px, square RGB-D / segmentation / proximity images
     images: bool = True  # record the image modalities
     expert: str = "track"  # expert driver (tactic.data.drivers.DRIVERS): "track" or "tactic-k"
+    random: str = "random"  # random-play driver (DRIVERS; Granular: "random-push")
     seed: int = 0  # base seed of every episode's layout and driver streams
     max_attempts: int = 20  # attempts per episode slot before giving up on it
     replay_tol: float = 1e-6  # rad, largest joint difference tolerated between sim and replay
     planner: RRTConfig = field(default_factory=RRTConfig)
     track: TrackConfig = field(default_factory=TrackConfig)
     random_play: RandomPlayConfig = field(default_factory=RandomPlayConfig)
+    push: PushConfig = field(default_factory=PushConfig)  # the Granular pushing drivers
 
     def count(self, kind: str) -> int:
         return {"expert": self.n_expert, "random": self.n_random}[kind]
@@ -62,6 +65,9 @@ class CollectConfig:
         d = asdict(self)
         for k in ("n_expert", "n_random"):
             d.pop(k)
+        for k, default in _ADDED_FIELDS.items():
+            if d[k] == default:
+                d.pop(k)
         for sub, added in _ADDED_DEFAULTS.items():
             for k, default in added.items():
                 if d[sub][k] == default:
@@ -75,6 +81,11 @@ _ADDED_DEFAULTS = {
     "track": {"cruise": False, "qd_fraction": 1.0},
     "random_play": {"qd_fraction": 1.0},
 }
+
+
+# fields added after datasets were first collected: left out of the fingerprint at their
+# defaults, so datasets collected before they existed keep their fingerprint
+_ADDED_FIELDS = {"random": "random", "push": asdict(PushConfig())}
 
 
 PRESETS: Registry[CollectConfig] = Registry("preset")
@@ -137,20 +148,58 @@ PRESETS.register(
 )
 
 
+# Presets of a task whose data differ from the Maze's in drivers and sizes: task -> the
+# registry of its presets, with the same names as PRESETS; preset() looks here first.
+TASK_PRESETS: dict[str, Registry[CollectConfig]] = {}
+
+
+def _granular(**fixed) -> functools.partial:
+    return functools.partial(CollectConfig, task="granular", expert="push",
+                             random="random-push", **fixed)  # fmt: skip
+
+
+# Granular (tactic.envs.granular): scripted pushes toward the pile and random pushes, no
+# joint-space path; "paper" is DINO-WM-sized: 1000 episodes (200 scripted + 800 random
+# pushing), the trajectory count of DINO-WM's granular dataset, of 30 s at 40 Hz each.
+TASK_PRESETS["granular"] = Registry("granular preset")
+TASK_PRESETS["granular"].register(
+    "ci", _granular(n_expert=1, n_random=1, expert_seconds=2.0, random_seconds=2.0,
+                    image_size=32),
+    description="one short scripted and one random-push episode, for tests",
+)  # fmt: skip
+TASK_PRESETS["granular"].register(
+    "small",
+    _granular(n_expert=20, n_random=40, expert_seconds=15.0, random_seconds=15.0),
+    description="60 episodes of 15 s (36k frames at 64 x 64)",
+)
+TASK_PRESETS["granular"].register(
+    "paper",
+    _granular(n_expert=200, n_random=800, expert_seconds=30.0, random_seconds=30.0),
+    description="DINO-WM-sized: 1000 episodes of 30 s (200 scripted + 800 random pushing)",
+)
+
+
 def preset(name: str, **overrides) -> CollectConfig:
     """A registered :class:`CollectConfig` preset (``ci``, ``small``, ``paper``) with overrides.
+
+    With ``task=`` a task that has presets of its own (:data:`TASK_PRESETS`: ``granular``),
+    the task's preset of that name is used.
 
     Raises:
         KeyError: for an unknown preset name, listing the known ones.
         TypeError: for an unknown field, listing the accepted ones.
     """
+    own = TASK_PRESETS.get(overrides.get("task"))
+    if own is not None:
+        return own.make(name, **{k: v for k, v in overrides.items() if k != "task"})
     return PRESETS.make(name, **overrides)
 
 
 def config_from_dict(d: dict) -> CollectConfig:
     """Inverse of ``dataclasses.asdict`` for :class:`CollectConfig` (e.g. from metadata)."""
     d = dict(d)
-    sub = {"planner": RRTConfig, "track": TrackConfig, "random_play": RandomPlayConfig}
+    sub = {"planner": RRTConfig, "track": TrackConfig, "random_play": RandomPlayConfig,
+           "push": PushConfig}  # fmt: skip
     for k, cls in sub.items():
         if k in d:
             vals = {f.name: d[k][f.name] for f in dataclasses.fields(cls) if f.name in d[k]}

@@ -55,6 +55,10 @@ ROW_KEYS = (
     PROGRESS,
 )
 
+# per-row entries of particular tasks, stored when the task produces them (Granular: the
+# particle positions and the target pile, for Chamfer scores of predictions)
+TASK_ROW_KEYS = (keys.PARTICLES, keys.GOAL_PARTICLES)
+
 # the quantities normalisation statistics are computed for: name -> key
 STAT_KEYS = {
     "action": keys.ACTION,

@@ -10,6 +10,7 @@ from torchrl.envs import EnvBase
 
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv
 from tactic.envs.bed_bathing import BedBathingConfig, BedBathingEnv  # registers "bed-bathing"
+from tactic.envs.granular import GranularConfig, GranularEnv  # registers "granular"
 from tactic.envs.maze import MazeConfig, MazeEnv, make_maze  # registers "maze", "maze-dynamic"
 from tactic.envs.reach import ReachConfig, ReachEnv, make_reach  # registers "reach"
 from tactic.envs.task import TaskSpec
@@ -31,6 +32,8 @@ __all__ = [
     "ArmEnv",
     "BedBathingConfig",
     "BedBathingEnv",
+    "GranularConfig",
+    "GranularEnv",
     "MazeConfig",
     "MazeEnv",
     "ReachConfig",

@@ -13,6 +13,12 @@ body, link or tool, pushes on the person with more than F_safe, beside the skin'
 largest such force; the tool's force while it touches and the share of that time inside
 the band).
 
+Tasks with particles (Granular) score particle sets by the Chamfer distance
+(:func:`chamfer_distance`, batched in torch, for predicted against true sets as well as final
+against target; :func:`chamfer_distance_np` for one pair in NumPy, what the environment
+reports) and an episode by its final Chamfer distance to the target pile
+(:func:`granular_metrics`).
+
 All functions take per-step arrays of one episode (numpy, time along axis 0), except
 :func:`summarize`, which aggregates episode records; a value a record lacks (``None``: the
 time to completion of a failed episode) is left out of its mean.
@@ -20,7 +26,12 @@ time to completion of a failed episode) is left out of its mean.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
 
 
 def force_violations(forces: np.ndarray, f_safe: float) -> int:
@@ -124,6 +135,86 @@ def person_force_metrics(
         "tool_contact_share": float(touch.mean()) if len(tf) else 0.0,
         "tool_force_mean": float(tf[touch].mean()) if touch.any() else None,
         "tool_band_share": band,
+    }
+
+
+def chamfer_distance(
+    a: torch.Tensor, b: torch.Tensor, squared: bool = False, chunk: int = 4096
+) -> torch.Tensor:
+    """Symmetric Chamfer distance between point sets, batched: (B, N, D) x (B, M, D) -> (B,).
+
+    ``CD(A, B) = 1/2 (mean_{a in A} min_{b in B} d(a, b) + mean_{b in B} min_{a in A} d(a, b))``
+    with ``d`` the Euclidean distance (metres for positions in metres), or its square with
+    ``squared=True`` (m^2; the form many point-cloud losses use). Leading dimensions beyond
+    one batch dimension are allowed (``(..., N, D)``); sets of one batch need not be the same
+    size as each other (N != M). Gradients flow to both sets. ``chunk`` rows of ``a`` are
+    compared at a time, so memory stays ``O(chunk M)`` per batch entry.
+
+    Examples:
+        >>> import torch
+        >>> a = torch.tensor([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
+        >>> b = torch.tensor([[[0.0, 0.0, 0.0]]])
+        >>> chamfer_distance(a, b)  # (mean(0, 1) + mean(0)) / 2
+        tensor([0.2500])
+    """
+    import torch
+
+    if a.shape[-1] != b.shape[-1] or a.shape[:-2] != b.shape[:-2]:
+        raise ValueError(f"point sets must share batch and point dimensions, got "
+                         f"{tuple(a.shape)} and {tuple(b.shape)}")  # fmt: skip
+    if a.shape[-2] == 0 or b.shape[-2] == 0:
+        raise ValueError("the Chamfer distance needs at least one point in each set")
+    a_to_b = []  # (..., n_chunk) nearest squared distances of a's points to b
+    b_to_a = None  # (..., M) running minimum over a's chunks
+    for i in range(0, a.shape[-2], chunk):
+        d2 = _sq_dists(a[..., i : i + chunk, :], b)  # (..., n, M)
+        a_to_b.append(d2.min(-1).values)
+        m = d2.min(-2).values
+        b_to_a = m if b_to_a is None else torch.minimum(b_to_a, m)
+    da, db = torch.cat(a_to_b, -1), b_to_a
+    if not squared:  # clamped: a zero distance gets a zero gradient, not an infinite one
+        da, db = da.clamp_min(1e-24).sqrt(), db.clamp_min(1e-24).sqrt()
+    return 0.5 * (da.mean(-1) + db.mean(-1))
+
+
+def _sq_dists(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Squared Euclidean distances (..., N, M) between (..., N, D) and (..., M, D), by
+    differences (exact at zero, unlike the ``|a|^2 + |b|^2 - 2 a.b`` expansion)."""
+    return ((a[..., :, None, :] - b[..., None, :, :]) ** 2).sum(-1)
+
+
+def chamfer_distance_np(a: np.ndarray, b: np.ndarray, squared: bool = False) -> float:
+    """:func:`chamfer_distance` of one pair of point sets (N, D) and (M, D) in NumPy
+    (float64); what the Granular environment reports each step."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)  # (N, M)
+    da, db = d2.min(1), d2.min(0)
+    if not squared:
+        da, db = np.sqrt(da), np.sqrt(db)
+    return float(0.5 * (da.mean() + db.mean()))
+
+
+def granular_metrics(chamfer: np.ndarray, threshold: float) -> dict:
+    """The Granular episode metrics from its per-step Chamfer distances ``chamfer`` (T,) m to
+    the target pile (``keys.GOAL_DIST``, the first entry the initial state's).
+
+    Returns ``chamfer_final`` (m, the last step's), ``chamfer_initial`` (m),
+    ``chamfer_reduction`` (share of the initial distance removed, ``1 - final / initial``)
+    and ``chamfer_success`` (final at most ``threshold`` m, the task's ``success_chamfer``).
+
+    Examples:
+        >>> m = granular_metrics(np.array([0.08, 0.05, 0.02]), 0.03)
+        >>> m["chamfer_final"], m["chamfer_success"], round(m["chamfer_reduction"], 3)
+        (0.02, True, 0.75)
+    """
+    c = np.asarray(chamfer, dtype=np.float64).reshape(-1)
+    if len(c) == 0:
+        raise ValueError("no Chamfer distances: an episode has at least its initial state")
+    return {
+        "chamfer_final": float(c[-1]),
+        "chamfer_initial": float(c[0]),
+        "chamfer_reduction": float(1.0 - c[-1] / c[0]) if c[0] > 0 else 0.0,
+        "chamfer_success": bool(c[-1] <= threshold),
     }
 
 
