@@ -57,6 +57,7 @@ def main() -> None:
                 td = env.step(td)["next"]
             rows.append({"seed": seed, "initial": c0, "final": float(td.get(keys.GOAL_DIST)),
                          "pushes": getattr(drv, "pushes", 0),
+                         "given_up": getattr(drv, "given_up", 0),
                          "steps_per_s": steps / (time.perf_counter() - t0)})  # fmt: skip
             print(name, rows[-1], file=sys.stderr, flush=True)
         final = np.array([r["final"] for r in rows])

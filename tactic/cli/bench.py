@@ -1,7 +1,7 @@
 """``tactic bench``: timing benchmarks, printed as JSON (the code: :mod:`tactic.bench`).
 
 tactic bench kinematics            # taxel Jacobians for (100, 8) configurations
-tactic bench env                   # Maze step with and without images
+tactic bench env [--task granular] # a task's step with and without images (Maze default)
 tactic bench kinematics --device cuda --batch 1000 30
 tactic bench planner               # TACTIC-K planning step, and peers side by side
 tactic bench controller --controller tactic --all-full
@@ -67,9 +67,10 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also time the full model scoring every particle (no two-fidelity)",
     )
-    e = sub.add_parser("env", help="Maze environment step")
+    e = sub.add_parser("env", help="a task's environment step (default: the Maze)")
     e.add_argument("--steps", type=positive_int, default=100)
     e.add_argument("--image-size", type=positive_int, default=64)
+    e.add_argument("--task", default="maze", help="registered task (tactic.envs.ENVS)")
     g = sub.add_parser(
         "world-model-gates",
         help="action sensitivity and ranking signal of a controller's world model",
@@ -135,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         from tactic.bench.env import bench_env
 
-        res = bench_env(args.steps, args.image_size)
+        res = bench_env(args.steps, args.image_size, task=args.task)
     print(json.dumps({"benchmark": args.what, "machine": machine(), "results": res}, indent=2))
     return 0
 

@@ -4,10 +4,14 @@
     tactic collect --task maze --preset small --workers 2 --out data/maze_small
     tactic collect --task maze --expert 125 --random 125 --preset paper --out data/maze
     tactic collect --preset paper --backend ray --ray-address auto --out /shared/data/maze
+    tactic collect --task granular --preset ci --out data/granular_ci
 
 Presets (``--preset``): ``ci`` 2 + 2 short episodes at 32 x 32; ``small`` 20 + 20 episodes of
 up to 15 s at 64 x 64 (a CPU collects it well under an hour); ``paper`` 125 + 125 of up to
-30 s. ``--expert`` / ``--random`` override the preset's counts. Resumable: rerun the same
+30 s. A task with presets of its own uses them under the same names (``--task granular``:
+its scripted and random pushes, ``ci`` 1 + 1 episodes of 2 s, ``small`` 20 + 40 of 15 s,
+``paper`` 200 + 800 of 30 s; :data:`tactic.data.presets.TASK_PRESETS`). ``--expert`` /
+``--random`` override the preset's counts. Resumable: rerun the same
 command and completed episodes are skipped (a crashed episode is redone); increasing the
 counts extends the dataset. Ctrl-C or SIGTERM stops the workers and keeps every finished
 episode (exit 130 / 143); rerun to resume. See :mod:`tactic.data.collect`.

@@ -38,12 +38,15 @@ class PushConfig:
 
     push_speed: tuple[float, float] = (0.08, 0.15)  # m/s, paddle speed along a push, per episode
     travel_speed: float = 0.3  # m/s, largest speed between pushes
-    kp: float = 6.0  # 1/s, end-effector position gain
-    kr: float = 3.0  # 1/s, orientation gain
+    kp: float = 3.0  # 1/s, end-effector position gain (higher oscillates with the impedance lag)
+    kr: float = 2.0  # 1/s, orientation gain
     w_max: float = 1.0  # rad/s, largest commanded angular velocity
     damping: float = 0.05  # damped least squares lambda
     k_null: float = 0.5  # 1/s, pull toward the home posture in the Jacobian's null space
-    tol: float = 0.01  # m, a waypoint counts as reached within this (and 0.1 rad)
+    tol: float = 0.015  # m, a waypoint counts as reached within this (and 0.1 rad)
+    # s, a waypoint not reached in this time is given up (the paddle coming down on particles
+    # it cannot reach through, a pose at the edge of the arm's reach)
+    waypoint_timeout: float = 3.0
     behind: float = 0.02  # m, extra gap between the paddle and the particle at a push's start
     # expert: the push ends with the paddle this fraction of the pile radius short of its centre
     stop_short: float = 0.3
@@ -64,7 +67,8 @@ def ee_velocity_command(
     JJt = J @ J.T + damping**2 * np.eye(6)
     J_pinv = J.T @ np.linalg.inv(JJt)  # (n, 6)
     u = J_pinv @ np.concatenate([v, w])
-    N = np.eye(len(q)) - J_pinv @ J
+    # the exact null-space projector (the damped inverse's would leak the pull into the task)
+    N = np.eye(len(q)) - np.linalg.pinv(J) @ J
     return u + N @ (k_null * (np.asarray(q_rest) - q))
 
 
@@ -82,7 +86,8 @@ def push_yaw(direction: np.ndarray) -> float:
     unit ``direction`` (2,); the paddle is symmetric, so the yaw is wrapped to [-pi/2, pi/2)."""
     # at yaw a the paddle's face normal (the hand's y axis) is (sin a, -cos a)
     a = math.atan2(direction[0], -direction[1])
-    return (a + math.pi / 2) % math.pi - math.pi / 2
+    yaw = (a + math.pi / 2) % math.pi - math.pi / 2
+    return yaw - math.pi if yaw >= math.pi / 2 else yaw  # the modulo can round up to pi / 2
 
 
 class _Pusher:
@@ -100,6 +105,8 @@ class _Pusher:
         self.speed = float(rng.uniform(*self.cfg.push_speed))
         self.waypoints: list[tuple[np.ndarray, float, float, float]] = []  # xy, h, yaw, speed
         self.pushes = 0
+        self.given_up = 0  # waypoints abandoned after waypoint_timeout
+        self._t_wp = 0.0  # s spent on the current waypoint
 
     def next_push(self, td: TensorDictBase) -> tuple[np.ndarray, np.ndarray] | None:
         """The next push's start and end (2,) m of the paddle's centre, or None (hold)."""
@@ -122,7 +129,7 @@ class _Pusher:
         q = td.get(keys.Q).double().numpy()
         p = td.get(keys.EE_POS).double().numpy()
         R = _quat_to_mat(td.get(keys.EE_QUAT).double().numpy())
-        for _ in range(3):  # skip reached waypoints, then fetch the next push when empty
+        for _ in range(8):  # skip reached waypoints, then fetch the next push when empty
             if not self.waypoints and self.pushes < c.max_pushes:
                 push = self.next_push(td)
                 if push is not None:
@@ -133,10 +140,16 @@ class _Pusher:
             p_t, R_t = self.env.hand_pose(xy, h, yaw)
             e_p = p_t - p
             e_r = 0.5 * np.cross(R, R_t, axisa=0, axisb=0).sum(0)  # world frame, ~ angle axis
-            if np.linalg.norm(e_p) < c.tol and np.linalg.norm(e_r) < 0.1:
+            reached = np.linalg.norm(e_p) < c.tol and np.linalg.norm(e_r) < 0.1
+            if reached or self._t_wp >= c.waypoint_timeout:
+                self.given_up += not reached
                 self.waypoints.pop(0)
+                self._t_wp = 0.0
                 continue
             break
+        else:  # only waypoints reached at once (a push of no length): hold this step
+            return torch.zeros(len(q), dtype=torch.float32)
+        self._t_wp += self.dt
         v = c.kp * e_p
         n = np.linalg.norm(v)
         if n > speed:

@@ -29,7 +29,8 @@ on sites of a hexagonal lattice (spacing ``lattice_spacing`` particle diameters)
 proportional to a mixture of ``U{n_blobs}`` isotropic Gaussian blobs (centres uniform in the
 workspace, standard deviations ``U(blob_std)``); the target pile is the ``n_particles``
 lattice sites nearest to a centre drawn uniformly in ``target_x`` x ``target_y`` at least
-``min_target_shift`` from the particles' centroid: a round, densely packed single layer.
+``min_target_shift`` from the particles' centroid and ``min_initial_chamfer`` from the
+particles in Chamfer distance: a round, densely packed single layer.
 
 Goal entries: the target pile ``keys.GOAL_PARTICLES`` (N, 3) m, and, as every arm task, an
 end-effector pose with a joint configuration reaching it (``keys.GOAL_POS``,
@@ -112,6 +113,9 @@ class GranularConfig(ArmConfig):
     target_x: tuple[float, float] = (0.42, 0.62)  # m, range of the target pile's centre
     target_y: tuple[float, float] = (-0.15, 0.15)  # m
     min_target_shift: float = 0.12  # m, pile centre to the initial centroid, at least
+    # m, Chamfer distance of the initial particles to the pile, at least: 1.5 success_chamfer,
+    # so that doing nothing never succeeds
+    min_initial_chamfer: float = 0.045
     push_height: float = 0.004  # m, paddle bottom above the table while pushing
     hover_height: float = 0.08  # m, paddle bottom above the table when moving over particles
     max_layout_tries: int = 100
@@ -303,7 +307,8 @@ class GranularEnv(PoseGoalMixin, ArmEnv):
            replacement with probability proportional to the mixture's density there.
         2. The pile centre uniform in ``target_x`` x ``target_y``, redrawn (up to
            ``max_layout_tries``) until it is ``min_target_shift`` from the particles'
-           centroid; the pile is the ``n_particles`` sites of a lattice around it nearest to it.
+           centroid and the pile, the ``n_particles`` sites of a lattice around it nearest to
+           it, is at least ``min_initial_chamfer`` from the particles (Chamfer distance).
         3. The goal configuration: IK of the hand pointing down over the pile's centre, the
            paddle's bottom ``hover_height`` above the table.
         """
@@ -319,12 +324,15 @@ class GranularEnv(PoseGoalMixin, ArmEnv):
         centroid = start[:, :2].mean(0)
         for _ in range(c.max_layout_tries):
             tc = np.array([rng.uniform(*c.target_x), rng.uniform(*c.target_y)])
-            if np.linalg.norm(tc - centroid) >= c.min_target_shift:
+            if np.linalg.norm(tc - centroid) < c.min_target_shift:
+                continue
+            target = self.pile(tc)
+            if chamfer_distance_np(start, target) >= c.min_initial_chamfer:
                 break
         else:
-            raise RuntimeError(f"no pile centre {c.min_target_shift} m from the particles in "
+            raise RuntimeError(f"no pile {c.min_target_shift} m and a Chamfer distance of "
+                               f"{c.min_initial_chamfer} m from the particles in "
                                f"{c.max_layout_tries} draws; check GranularConfig")  # fmt: skip
-        target = self.pile(tc)
         q_goal = self.hand_over(np.array([tc[0], tc[1]]), c.hover_height)
         return dict(q_start=np.asarray(self.robot.q_home, dtype=np.float64), q_goal=q_goal,
                     particles_start=start, target=target, target_centre=np.array([*tc, 0.0]),

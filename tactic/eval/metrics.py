@@ -172,9 +172,17 @@ def chamfer_distance(
         m = d2.min(-2).values
         b_to_a = m if b_to_a is None else torch.minimum(b_to_a, m)
     da, db = torch.cat(a_to_b, -1), b_to_a
-    if not squared:  # clamped: a zero distance gets a zero gradient, not an infinite one
-        da, db = da.clamp_min(1e-24).sqrt(), db.clamp_min(1e-24).sqrt()
+    if not squared:
+        da, db = _safe_sqrt(da), _safe_sqrt(db)
     return 0.5 * (da.mean(-1) + db.mean(-1))
+
+
+def _safe_sqrt(x: torch.Tensor) -> torch.Tensor:
+    """``sqrt(x)`` for ``x >= 0`` whose gradient at 0 is 0, not infinite (coinciding points)."""
+    import torch
+
+    pos = x > 0
+    return torch.where(pos, torch.where(pos, x, torch.ones_like(x)).sqrt(), torch.zeros_like(x))
 
 
 def _sq_dists(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

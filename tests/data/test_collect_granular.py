@@ -35,7 +35,10 @@ def test_presets_of_the_task():
     maze = preset("ci", task="maze")
     assert (maze.expert, maze.random, maze.n_expert) == ("track", "random", 2)
     assert "push" not in maze.fingerprint() and "random" not in maze.fingerprint()
-    assert "push" in preset("ci", task="granular").fingerprint()
+    granular = preset("ci", task="granular")
+    assert granular.fingerprint()["random"] == "random-push"
+    granular.push.push_speed = (0.1, 0.1)  # a changed driver setting is part of it
+    assert granular.fingerprint()["push"]["push_speed"] == (0.1, 0.1)
     for name in ("push", "random-push"):
         assert DRIVERS.entry(name).meta["path"] is False
 
