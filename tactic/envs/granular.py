@@ -69,8 +69,8 @@ PUSHER = "pusher"
 PADDLE = "pusher_paddle"
 PARTICLE_PREFIX = "particle"
 TARGET_PREFIX = "pile_target"
-_PARTICLE_RGBA = (0.85, 0.65, 0.2, 1.0)
-_PADDLE_RGBA = (0.25, 0.45, 0.85, 1.0)
+_PARTICLE_RGBA = (0.12, 0.3, 0.85, 1.0)  # blue on the tan table: contrast for the camera
+_PADDLE_RGBA = (0.85, 0.2, 0.15, 1.0)
 _METAL_RGBA = (0.6, 0.6, 0.62, 1.0)
 # the observation camera: straight down over the workspace's centre
 TOP_CAMERA = dict(pos=(0.52, 0.0, 1.25), fovy=34.0)
@@ -255,6 +255,10 @@ class GranularEnv(PoseGoalMixin, ArmEnv):
         if sc.solver not in solvers:
             raise ValueError(f"unknown solver {sc.solver!r}; known: {sorted(solvers)}")
         spec.option.solver = solvers[sc.solver]
+        # coarser sphere meshes for the renderer: 200 spheres at MuJoCo's 28 x 16 facets cost
+        # a third of the render time, invisible at the observation's 64 x 64 (docs/benchmarks.md)
+        spec.visual.quality.numslices = 12
+        spec.visual.quality.numstacks = 8
         add_table(spec, sc)
         add_pusher(spec, self.robot, sc)
         add_particles(spec, sc)
