@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from tactic import keys
+from tactic.data import EpisodeDataModule
 from tactic.data.collect import collect
 from tactic.data.drivers import DRIVERS
 from tactic.data.presets import PRESETS, preset
@@ -102,3 +103,8 @@ def test_ci_preset_collects(tmp_path):
     infos = sorted(store.entries, key=lambda e: e["kind"])
     assert [e["driver"] for e in infos] == ["push", "random-push"]
     assert all(e["plan"] is None for e in infos)
+    # training windows carry the particles along (for Chamfer scores of predictions)
+    dm = EpisodeDataModule(str(tmp_path / "ds"), batch_size=2, val_fraction=0.5)
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch.get(keys.PARTICLES).shape == (2, 11, 200, 3)
