@@ -236,7 +236,6 @@ class GranularEnv(PoseGoalMixin, ArmEnv):
         if len(self._lattice) < n:
             raise ValueError(f"the workspace holds {len(self._lattice)} lattice sites, fewer "
                              f"than n_particles={n}; widen workspace_x/workspace_y")  # fmt: skip
-        self._q_over = None  # IK seeds of hand poses over the table, filled lazily
 
     @property
     def spacing(self) -> float:
