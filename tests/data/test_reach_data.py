@@ -48,7 +48,11 @@ def test_rrt_treats_the_rigid_blocks_as_obstacles_in_both_modes(env):
         assert checker.segment_valid(a, b)
 
 
-@pytest.mark.parametrize("name", sorted(DRIVERS.names()))
+# the drivers that follow an RRT path (Granular's pushers need particles, not a path)
+PATH_DRIVERS = sorted(n for n in DRIVERS.names() if DRIVERS.entry(n).meta.get("path", True))
+
+
+@pytest.mark.parametrize("name", PATH_DRIVERS)
 def test_every_registered_driver_commands_the_panda(env, name):
     """track, random and tactic-k (with the controller the caller builds) on Reach."""
     from tactic.cli.collect import build_controller
