@@ -84,6 +84,11 @@ class MazeConfig(ArmConfig):
     # top level, where the models of the original Maze live)
     checkpoints: str | None = "maze"
     dynamic: bool = False  # move the four central poles
+    # the planner settings frozen for this task (TaskSpec.planner): HybridConfig's defaults.
+    # The offline weight sweep on seeds 100-104 chose c_goal x32 and the value x1000, which
+    # failed in closed loop where the defaults succeeded (docs/world_model.md, "Tuning the
+    # learned terms' weights"), so it was not adopted
+    planner: tuple = ()
     success_pos: float = 0.04  # m
     success_rot: float = 0.35  # rad (20 deg)
     pole_rows: tuple[float, ...] = (0.30, 0.40, 0.50)

@@ -248,3 +248,17 @@ def test_make_is_strict_about_options():
         make("maze", f_saf=10.0)
     with pytest.raises(TypeError, match="unknown Maze option"):
         make("maze-dynamic", seed=0, bogus=1)
+
+
+def test_a_tasks_planner_settings_reach_the_task_and_its_controllers():
+    from tactic.planners.controller import make_controller
+    from tactic.planners.overrides import parse_overrides
+
+    assert make("maze", images=False).task.planner == ()  # HybridConfig's defaults
+    tuned = parse_overrides(["hybrid.w_goal=320", "hybrid.lambda_v=100"])
+    task = make("maze", images=False, planner=tuned).task
+    assert task.planner == tuned
+    ctrl = make_controller("tactic", task=task)
+    assert ctrl.mppi.cost.cfg.w_goal == 320.0
+    assert ctrl.mppi.model.cfg.lambda_v == 100.0 and ctrl.mppi.terminal is not None
+    assert make_controller("tactic-k", task=task).mppi.cfg.n_particles == 100  # no hybrid
