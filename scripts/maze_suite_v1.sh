@@ -2,8 +2,9 @@
 # The redesigned Maze's ablation study (issue 14, item 6), one variant at a time in the order
 # the claims need them: TACTIC, NoTac, TACTIC-L, NoTacNoMask, then the planner ablations.
 # Each run is `tactic eval` on seeds 0-29 with the task's frozen planner settings
-# (TaskSpec.planner, tuned on seeds 100-104: docs/world_model.md) and is resumable: rerun
-# the same command to finish an interrupted run. Finished runs are copied into results/.
+# (TaskSpec.planner: HybridConfig's defaults, docs/world_model.md "Tuning the learned terms'
+# weights") and is resumable: rerun the same command to finish an interrupted run. Finished
+# runs are copied into results/maze_v2/.
 #   bash scripts/maze_suite_v1.sh                    # every variant
 #   bash scripts/maze_suite_v1.sh tactic tactic-notac
 set -euo pipefail
