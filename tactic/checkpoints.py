@@ -49,12 +49,14 @@ SHIPPED = {
     "diffusion_policy": "diffusion_policy_maze.ckpt",
     "dreamerv3": "dreamerv3_maze.ckpt",
     "vjepa_ac": "vjepa_ac_cpu.ckpt",  # V-JEPA 2-AC-style predictor (tactic.models.vjepa_ac)
+    "dino_wm": "dino_wm_cpu.ckpt",  # DINO-WM-style predictor, Granular (tactic.models.dino_wm)
 }
 
 
 # roles whose file is not shipped (too large for the package): train them (docs/baselines.md)
 # (vjepa_ac: not trained yet; it is trained on the reach task's data, configs/reach/)
-NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3", "vjepa_ac"})
+# (dino_wm: not trained yet; configs/granular/dino_wm_cpu.yaml on the granular task's data)
+NOT_SHIPPED = frozenset({"tdmpc2", "dreamerv3", "vjepa_ac", "dino_wm"})
 
 # roles trained on one task's data: with a task group they are searched in its subfolder only
 TASK_ROLES = frozenset(
@@ -67,6 +69,7 @@ TASK_ROLES = frozenset(
         "value_notac",
         "value_notacnomask",
         "vjepa_ac",
+        "dino_wm",
     }
 )
 

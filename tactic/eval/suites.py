@@ -183,3 +183,21 @@ def reach_hybrid() -> list[SuiteTable]:
         ),
     ]
 
+
+
+@SUITES.register(
+    "granular-hybrid",
+    description="the DINO-WM-style model with and without the kinematic goal cost (Granular)",
+)
+def granular_hybrid() -> list[SuiteTable]:
+    """The paper's hybrid DINO-WM experiment on Granular: the DINO-WM-style predictor
+    (:mod:`tactic.models.dino_wm`) planned on its latent goal cost alone and with the
+    end-effector goal cost added, under CEM (DINO-WM's planner) and our MPPI; the episodes'
+    ``final_goal_dist`` is the final Chamfer distance to the target pile."""
+    return [
+        SuiteTable(
+            "Latent goal cost vs hybrid (paper: DINO-WM vs + kinematic goal cost)",
+            ("dino-cem", "dino-cem-hybrid", "dino-mppi", "dino-mppi-hybrid"),
+            "granular",
+        ),
+    ]

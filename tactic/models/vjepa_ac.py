@@ -220,9 +220,10 @@ class ACPredictor(nn.Module):
         latent_dim: encoder token width d. grid: (h, w) patches per frame (P = h w).
         n_action: action size (joint velocities). n_state: state-token input size.
         dim, depth, heads, mlp_ratio: transformer size.
+        cond: how actions and states enter, ``"tokens"`` (V-JEPA 2-AC) or ``"add"`` (DINO-WM).
     """
 
-    N_COND = 2  # conditioning tokens per frame: action, state
+    N_COND = 2  # conditioning tokens per frame with cond="tokens": action, state
 
     def __init__(
         self,
@@ -234,8 +235,17 @@ class ACPredictor(nn.Module):
         depth: int = 4,
         heads: int = 4,
         mlp_ratio: float = 4.0,
+        cond: str = "tokens",
     ) -> None:
         super().__init__()
+        if cond not in ("tokens", "add"):
+            raise ValueError(f"cond must be 'tokens' or 'add', got {cond!r}")
+        # "tokens" (V-JEPA 2-AC): one action and one state token per frame before its patches;
+        # "add" (DINO-WM): the action and state embeddings added to every patch token of the
+        # frame, the same as DINO-WM's concatenation of them to each patch feature followed
+        # by a linear map (a linear map of a concatenation is a sum of linear maps)
+        self.cond = cond
+        self.n_cond = self.N_COND if cond == "tokens" else 0
         self.grid = (int(grid[0]), int(grid[1]))
         self.P = self.grid[0] * self.grid[1]
         self.embed = nn.Linear(latent_dim, dim)
@@ -293,21 +303,19 @@ class ACPredictor(nn.Module):
         B, K, P, _ = z.shape
         if P != self.P:
             raise ValueError(f"frames have {P} patch tokens, the predictor expects {self.P}")
-        x = torch.cat(
-            [
-                self.action_embed(actions)[:, :, None],
-                self.state_embed(states)[:, :, None],
-                self.embed(z),
-            ],
-            dim=2,
-        )  # fmt: skip  (B, K, 2 + P, dim)
-        x = x.flatten(1, 2)  # (B, K (2 + P), dim): interleaved frame by frame
-        T = self.N_COND + P
+        a_emb = self.action_embed(actions)[:, :, None]  # (B, K, 1, dim)
+        s_emb = self.state_embed(states)[:, :, None]
+        if self.cond == "tokens":
+            x = torch.cat([a_emb, s_emb, self.embed(z)], dim=2)  # (B, K, 2 + P, dim)
+        else:
+            x = self.embed(z) + a_emb + s_emb  # (B, K, P, dim)
+        x = x.flatten(1, 2)  # (B, K (n_cond + P), dim): interleaved frame by frame
+        T = self.n_cond + P
         mask = None if K == 1 else block_causal_mask(K, T, device=z.device)
         if mask is not None and past is not None:  # every earlier frame is visible
             seen = torch.ones(K * T, past[0][0].shape[2], dtype=torch.bool, device=z.device)
             mask = torch.cat([seen, mask], dim=1)
-        pos = token_positions(K, self.grid, self.N_COND, device=z.device)
+        pos = token_positions(K, self.grid, self.n_cond, device=z.device)
         pos[:, 0] += first_frame
         rope = tuple(t.to(x.dtype) if t.is_floating_point() else t
                      for t in rope_tables(pos, self.head_dim))  # fmt: skip
@@ -315,7 +323,7 @@ class ACPredictor(nn.Module):
         for i, blk in enumerate(self.blocks):
             x, kv = blk(x, rope, mask, None if past is None else past[i])
             cache.append(kv)
-        x = x.view(B, K, T, -1)[:, :, self.N_COND :]  # the patch tokens
+        x = x.view(B, K, T, -1)[:, :, self.n_cond :]  # the patch tokens
         return self.out(self.norm(x)), cache
 
 
@@ -349,6 +357,12 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         warmup_steps (linear warm-up), cosine (cosine decay after it).
     """
 
+    # the frozen encoder class (subclasses swap it: tactic.models.dino_wm uses DINOv2), the
+    # predictor's conditioning (ACPredictor's cond) and the hyper-parameters that do not change
+    # the module structure
+    ENCODER: type = VJEPA2Encoder
+    CONDITIONING: str = "tokens"
+    NON_ARCH: frozenset = frozenset(_NON_ARCH)
     # a tiny configuration for tests and docs (with VJEPA2Encoder.TINY)
     TINY: dict = dict(frame_stride=1, pred_dim=32, pred_depth=2, pred_heads=2, mlp_ratio=2.0)
 
@@ -393,9 +407,9 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         # to encoder_config would train on a random encoder without saying so
         enc_kw = dict(seed=encoder_seed, normalize=normalize_latents, crop_fraction=crop_fraction)
         if encoder_path:
-            encoder = VJEPA2Encoder(Path(encoder_path).expanduser(), **enc_kw)
+            encoder = self.ENCODER(Path(encoder_path).expanduser(), **enc_kw)
         else:
-            encoder = VJEPA2Encoder(config=encoder_config, **enc_kw)
+            encoder = self.ENCODER(config=encoder_config, **enc_kw)
         self.save_hyperparameters()
         self.hparams.update(
             action_mean=action_mean, action_std=action_std, n_dof=n_dof,
@@ -411,7 +425,7 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         self.register_buffer("action_std", s.float().clamp_min(1e-6))
         self.predictor = ACPredictor(
             encoder.dim, encoder.grid, n_dof, 2 * n_dof, pred_dim, pred_depth, pred_heads,
-            mlp_ratio,
+            mlp_ratio, cond=self.CONDITIONING,
         )  # fmt: skip
         c = self.context_frames
         if c + 1 > self.window_frames:
@@ -464,7 +478,7 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
                 directory, empty or unreadable, or holds another model or configuration.
         """
         overrides.setdefault("encoder_path", None)
-        return load_checked(cls, path, map_location, _NON_ARCH, **overrides)
+        return load_checked(cls, path, map_location, set(cls.NON_ARCH), **overrides)
 
     @classmethod
     def from_config(cls, config: dict) -> VJEPA2AC:
@@ -478,7 +492,7 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         checkpoint["tactic"] = {"model": type(self).__name__, "format": CHECKPOINT_FORMAT}
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        check_checkpoint(checkpoint, type(self).__name__, self.hparams, _NON_ARCH)
+        check_checkpoint(checkpoint, type(self).__name__, self.hparams, set(self.NON_ARCH))
 
     # ------------------------------------------------------------------ planner-side API
     def encode_frames(self, rgb: Tensor) -> Tensor:
@@ -597,11 +611,8 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
         teacher = l1_latent(self.predict(z[:, :-1], a, q[:, :-1]), z[:, 1:])
         c = min(self.context_frames, F_ - 1)
         R = min(horizon or self.hparams.rollout_steps, F_ - c)
-        zr = z[:, :c]
-        for r in range(R):
-            nxt = self.predict(zr, a[:, : c + r], q[:, : c + r])[:, -1:]
-            zr = torch.cat([zr, nxt], dim=1)
-        err = (zr[:, c:] - z[:, c : c + R]).abs().mean((0, 2, 3))  # (R,)
+        zr = self.open_loop(z[:, :c], q, a, R)
+        err = (zr - z[:, c : c + R]).abs().mean((0, 2, 3))  # (R,)
         rollout = err.mean()
         out = {
             "loss": teacher + self.hparams.rollout_weight * rollout,
@@ -616,6 +627,17 @@ class VJEPA2AC(PretrainedMixin, pl.LightningModule):
             out["copy"] = copy.mean()
             out["rollout_rel"] = rollout / copy.mean().clamp_min(1e-12)
         return out
+
+    def open_loop(self, z_context: Tensor, q: Tensor, a: Tensor, steps: int) -> Tensor:
+        """The rollout of training: from c context latents (B, c, P, d), the window's joint
+        states q (B, >= c + steps - 1, n) and frame actions a (B, >= c + steps - 1, n), feed
+        ``steps`` predictions back (no cache; gradients flow) -> (B, steps, P, d)."""
+        c = z_context.shape[1]
+        zr = z_context
+        for r in range(steps):
+            nxt = self.predict(zr, a[:, : c + r], q[:, : c + r])[:, -1:]
+            zr = torch.cat([zr, nxt], dim=1)
+        return zr[:, c:]
 
     def training_step(self, batch: TensorDictBase, batch_idx: int) -> Tensor:
         terms = self.losses(batch)

@@ -210,22 +210,28 @@ def _build(
     mppi: MPPIConfig | None = None,
     robot: Robot | None = None,
     device: str | torch.device = "cpu",
+    model_cls: type | None = None,
+    role: str = "vjepa_ac",
 ) -> PlannerModule:
-    """A V-JEPA 2-AC planner on the task's robot from a ``vjepa_ac`` checkpoint."""
+    """A V-JEPA 2-AC planner on the task's robot from a ``vjepa_ac`` checkpoint; with
+    ``model_cls`` (a :class:`~tactic.models.vjepa_ac.VJEPA2AC` subclass, e.g.
+    :class:`~tactic.models.dino_wm.DinoWM`) and its checkpoint ``role``, the same planners on
+    that model (:mod:`tactic.planners.dino`)."""
     from tactic.models.vjepa_ac import VJEPA2AC
 
+    model_cls = model_cls or VJEPA2AC
     if mppi is None:  # the goal energies are O(1): the Maze's smoothing weight would dominate
         mppi = MPPIConfig(w_smooth=0.0)
     goal_keys, robot, mcfg, _ = _setup(task, robot, mppi, None, False, False, torch.float32,
                                        device)  # fmt: skip
     control_dt = task.control_dt if task is not None else mcfg.dt
     group = task.checkpoints if task is not None else None
-    path = resolve_checkpoint(world_model, "vjepa_ac", group=group)
-    model = VJEPA2AC.load(path, map_location=device)
+    path = resolve_checkpoint(world_model, role, group=group)
+    model = model_cls.load(path, map_location=device)
     if model.n_dof != robot.n_dof:
         raise ValueError(
-            f"V-JEPA predictor {path} was trained for {model.n_dof} joints; robot "
-            f"{robot.name!r} has {robot.n_dof}: train one on this task's data (configs/reach/)"
+            f"{model_cls.__name__} predictor {path} was trained for {model.n_dof} joints; robot "
+            f"{robot.name!r} has {robot.n_dof}: train one on this task's data (configs/)"
         )
     gcfg = dataclasses.replace(goal or HybridGoalConfig())
     if not hybrid:
@@ -250,7 +256,7 @@ def _build(
 
 
 def _register(name: str, description: str, planner: str, hybrid: bool) -> None:
-    drop = ["mppi"] if planner == "cem" else ["cem"]
+    drop = ["mppi" if planner == "cem" else "cem", "model_cls", "role"]
     build = _variant(_build, drop, planner=planner, hybrid=hybrid)
     CONTROLLERS.register(name, build, description=description, uses_images=True,
                          checkpoint_roles={"world_model": ("vjepa_ac",)})  # fmt: skip

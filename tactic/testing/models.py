@@ -228,3 +228,34 @@ def tiny_vjepa_ac(n_dof: int = GEN3_DOF, stats: dict | None = None, **overrides)
         kw.update(action_mean=stats["action"]["mean"].tolist(),
                   action_std=stats["action"]["std"].tolist())  # fmt: skip
     return VJEPA2AC(**{**kw, **overrides})
+
+
+def tiny_dino_wm(**overrides):
+    """A :attr:`DinoWM.TINY` world model on the tiny DINOv2 encoder (random, frozen), 7 joints."""
+    from tactic.models.dino import DinoEncoder
+    from tactic.models.dino_wm import DinoWM
+
+    kw = dict(DinoWM.TINY, n_dof=7, encoder_config=dict(DinoEncoder.TINY), context=2, horizon=3)
+    return DinoWM(**{**kw, **overrides})
+
+
+def granular_window_batch(B: int = 2, T: int = 5, n_particles: int = 20, size: int = 32, seed: int = 0):
+    """A (B, T) window of rows as EpisodeDataModule gives them for Granular: images, joints,
+    actions and the stored sphere centres; the particles drift with the first joint's action so
+    that there is something to learn."""
+    from tensordict import TensorDict
+
+    from tactic import keys
+
+    g = torch.Generator().manual_seed(seed)
+    td = TensorDict({}, batch_size=[B, T])
+    td.set(keys.RGB, torch.randint(0, 256, (B, T, size, size, 3), generator=g, dtype=torch.uint8))
+    a = 0.3 * torch.randn(B, T, 7, generator=g)
+    td.set(keys.ACTION, a)
+    td.set(keys.Q, torch.cumsum(0.025 * a, 1))
+    base = torch.rand(B, 1, n_particles, 3, generator=g) * torch.tensor([0.4, 0.5, 0.0])
+    base = base + torch.tensor([0.32, -0.25, 0.01])
+    shift = torch.zeros(B, T, 1, 3)
+    shift[..., 0] = torch.cumsum(0.01 * a[..., :1], 1)
+    td.set(keys.PARTICLES, base + shift)
+    return td
