@@ -128,6 +128,32 @@ class DinoWM(VJEPA2AC):
 
     def __init__(
         self,
+        # data (linked from the DataModule), encoder, predictor, loss: VJEPA2AC's arguments
+        # (spelled out, not **kwargs: `tactic fit` links only the arguments a model names)
+        action_mean: list[float] | None = None,
+        action_std: list[float] | None = None,
+        image_size: int | tuple[int, int] | None = None,
+        context: int = 8,
+        horizon: int = 16,
+        n_dof: int | None = None,
+        encoder_path: str | None = None,  # Hugging Face folder of a released DINOv2
+        encoder_config: dict | None = None,  # Dinov2Config dict; filled in automatically
+        encoder_seed: int = 0,
+        crop_fraction: float = 224 / 256,  # Dinov2ImageProcessor: crop 224 of 256
+        normalize_latents: bool = True,
+        frame_stride: int = 4,
+        context_frames: int | None = None,
+        pred_dim: int = 128,
+        pred_depth: int = 4,
+        pred_heads: int = 4,
+        mlp_ratio: float = 4.0,
+        rollout_steps: int = 1,  # 0: DINO-WM's pure teacher forcing
+        rollout_weight: float = 1.0,
+        lr: float = 5e-4,
+        weight_decay: float = 0.04,
+        warmup_steps: int = 0,
+        cosine: bool = False,
+        # readout
         n_readout: int = 64,  # K, particles the readout places
         readout_dim: int = 64,
         readout_heads: int = 4,
@@ -135,9 +161,17 @@ class DinoWM(VJEPA2AC):
         readout_extent: tuple[float, float] = (0.3, 0.3),  # m, half-widths of its box
         particle_height: float = 0.01,  # m, z of the readout's points (the sphere radius)
         readout_weight: float = 1.0,  # weight of the readout's Chamfer loss (1/m)
-        **kwargs,
     ) -> None:
-        super().__init__(**kwargs)
+        super().__init__(
+            action_mean=action_mean, action_std=action_std, image_size=image_size,
+            context=context, horizon=horizon, n_dof=n_dof, encoder_path=encoder_path,
+            encoder_config=encoder_config, encoder_seed=encoder_seed,
+            crop_fraction=crop_fraction, normalize_latents=normalize_latents,
+            frame_stride=frame_stride, context_frames=context_frames, pred_dim=pred_dim,
+            pred_depth=pred_depth, pred_heads=pred_heads, mlp_ratio=mlp_ratio,
+            rollout_steps=rollout_steps, rollout_weight=rollout_weight, lr=lr,
+            weight_decay=weight_decay, warmup_steps=warmup_steps, cosine=cosine,
+        )  # fmt: skip
         self.hparams.update(readout_center=[float(v) for v in readout_center],
                             readout_extent=[float(v) for v in readout_extent])  # fmt: skip
         self.readout = ParticleReadout(
