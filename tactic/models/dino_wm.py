@@ -186,8 +186,10 @@ class DinoWM(VJEPA2AC):
     def frame_particles(self, batch: TensorDictBase) -> Tensor:
         """The stored sphere centres (B, F, N, 3) m at the rows :meth:`frames` takes."""
         if keys.PARTICLES not in batch.keys(True):
-            raise KeyError("the particle readout trains on the stored particle positions "
-                           f"{keys.PARTICLES}: the batch has none (not a granular dataset?)")  # fmt: skip
+            raise KeyError(
+                "the particle readout trains on the stored particle positions "
+                f"{keys.PARTICLES}: the batch has none (not a granular dataset?)"
+            )
         T = batch.batch_size[1]
         F_ = (T - 1) // self.frame_stride + 1
         rows = torch.arange(F_, device=batch.device) * self.frame_stride
@@ -217,6 +219,6 @@ class DinoWM(VJEPA2AC):
             z_hat = self.open_loop(z[:, :c], q, a, R)
             out["rollout_chamfer"] = self.readout_chamfer(z_hat, pts[:, c : c + R])
             last = pts[:, c - 1 : c].expand(-1, R, -1, -1)
-            out["copy_chamfer"] = chamfer_distance(last.flatten(0, 1),
-                                                   pts[:, c : c + R].flatten(0, 1)).mean()  # fmt: skip
+            truth = pts[:, c : c + R].flatten(0, 1)
+            out["copy_chamfer"] = chamfer_distance(last.flatten(0, 1), truth).mean()
         return out

@@ -558,5 +558,5 @@ import tactic.baselines.diffusion_policy.controller  # noqa: E402, F401
 import tactic.baselines.dreamerv3  # noqa: E402, F401
 import tactic.baselines.sanity  # noqa: E402, F401
 import tactic.baselines.tdmpc2  # noqa: E402, F401
-import tactic.planners.vjepa  # noqa: E402, F401  (the V-JEPA 2-AC planners)
 import tactic.planners.dino  # noqa: E402, F401  (the DINO-WM planners, Granular)
+import tactic.planners.vjepa  # noqa: E402, F401  (the V-JEPA 2-AC planners)

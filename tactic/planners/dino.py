@@ -39,7 +39,7 @@ ROLE = "dino_wm"
 
 
 def _build(**options) -> PlannerModule:
-    """A DINO-WM planner from a ``dino_wm`` checkpoint (see :func:`tactic.planners.vjepa._build`)."""
+    """A DINO-WM planner from a ``dino_wm`` checkpoint (:func:`tactic.planners.vjepa._build`)."""
     from tactic.models.dino_wm import DinoWM
 
     return _vjepa_build(model_cls=DinoWM, role=ROLE, **options)

@@ -239,7 +239,9 @@ def tiny_dino_wm(**overrides):
     return DinoWM(**{**kw, **overrides})
 
 
-def granular_window_batch(B: int = 2, T: int = 5, n_particles: int = 20, size: int = 32, seed: int = 0):
+def granular_window_batch(
+    B: int = 2, T: int = 5, n_particles: int = 20, size: int = 32, seed: int = 0
+):
     """A (B, T) window of rows as EpisodeDataModule gives them for Granular: images, joints,
     actions and the stored sphere centres; the particles drift with the first joint's action so
     that there is something to learn."""

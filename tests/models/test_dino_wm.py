@@ -10,7 +10,7 @@ pytest.importorskip("transformers")
 from tactic import keys  # noqa: E402
 from tactic.eval.metrics import chamfer_distance, chamfer_distance_np  # noqa: E402
 from tactic.models.dino import DinoEncoder  # noqa: E402
-from tactic.models.dino_wm import DinoWM, ParticleReadout  # noqa: E402
+from tactic.models.dino_wm import ParticleReadout  # noqa: E402
 from tactic.models.vjepa_ac import ACPredictor  # noqa: E402
 from tactic.testing.models import granular_window_batch as window_batch  # noqa: E402
 from tactic.testing.models import tiny_dino_wm  # noqa: E402

@@ -18,6 +18,8 @@ WORLD_MODEL_CONFIGS = [
     "maze/world_model_notacnomask_v1.yaml",
     "maze/draft_cpu.yaml",
     "maze/draft_cpu_v1.yaml",
+    "bed_bathing/world_model_cpu_v1.yaml",
+    "bed_bathing/draft_cpu_v1.yaml",
 ]
 MODEL_CLASSES = ("tactic.models.WorldModel", "tactic.models.DraftWorldModel")
 
@@ -48,7 +50,7 @@ def test_config_runs_fast_dev_run(name, episode_dataset, wm_checkpoint, tmp_path
         from tactic.testing.models import write_tiny_dinov3
 
         extra = ["--model.init_args.backbone_path", str(write_tiny_dinov3(tmp_path / "dino"))]
-    if name.startswith("maze/draft"):
+    if "/draft" in name:
         extra = ["--model.init_args.teacher", str(wm_checkpoint[0])]
     argv = [
         "fit", "--config", str(CONFIGS / name), "--data.init_args.root", str(episode_dataset),
