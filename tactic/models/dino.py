@@ -14,10 +14,12 @@ patch order. The interface is :class:`~tactic.models.vjepa.VJEPA2Encoder`'s (``e
 ``grid``, ``tokens_per_frame``, ``dim``, ``config_dict``), so the block-causal predictor of
 :mod:`tactic.models.vjepa_ac` runs on either encoder.
 
-Preprocessing is :func:`tactic.models.vjepa.preprocess_frames` (torch only: torchvision does not
-import here): resize the shortest edge to ``crop / crop_fraction``, centre crop, ImageNet
-normalisation. ``Dinov2ImageProcessor`` resizes the shortest edge to 256 and crops 224, the same
-224 / 256 fraction, but with bicubic resampling where ours is bilinear with antialiasing.
+Preprocessing is :func:`tactic.models.patch_encoder.preprocess_frames` (torch only: torchvision
+does not import here; loading, freezing and batched encoding are
+:class:`~tactic.models.patch_encoder.FrozenPatchEncoder`'s): resize the shortest edge to
+``crop / crop_fraction``, centre crop, ImageNet normalisation. ``Dinov2ImageProcessor`` resizes
+the shortest edge to 256 and crops 224, the same 224 / 256 fraction, but with bicubic resampling
+where ours is bilinear with antialiasing.
 
 Examples:
     >>> import torch
@@ -33,11 +35,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import torch
-import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
-from tactic.models.vjepa import PROCESSOR_CROP_FRACTION, preprocess_frames
+from tactic.models.patch_encoder import PROCESSOR_CROP_FRACTION, FrozenPatchEncoder, load_hf_model
 
 DINOV2_HF_IDS = (
     "facebook/dinov2-small",  # DINO-WM's encoder: ViT-S/14, width 384
@@ -70,7 +70,7 @@ def import_dinov2():
     return transformers
 
 
-class DinoEncoder(nn.Module):
+class DinoEncoder(FrozenPatchEncoder):
     """DINOv2 applied to single frames: uint8 RGB -> patch tokens (no CLS token).
 
     Args:
@@ -116,36 +116,11 @@ class DinoEncoder(nn.Module):
     ) -> None:
         super().__init__()
         tf = import_dinov2()
-        p = Path(path).expanduser() if path is not None else None
-        if p is not None and (p / "config.json").is_file():
-            tf.utils.logging.disable_progress_bar()
-            model = tf.Dinov2Model.from_pretrained(str(p), local_files_only=True).float()
-        elif p is not None:
-            raise FileNotFoundError(f"no DINOv2 checkpoint at {p} (config.json missing). "
-                                    f"{DINOV2_HELP}")  # fmt: skip
-        elif config is not None:
-            cfg = {k: v for k, v in config.items() if k not in _DERIVED}
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(seed)
-                model = tf.Dinov2Model(tf.Dinov2Config(**cfg)).float()
-        else:
-            raise ValueError(f"DinoEncoder needs a weights folder (path) or a config. "
-                             f"{DINOV2_HELP}")  # fmt: skip
-        self.model = model
-        c = model.config
-        self.patch_size = int(c.patch_size)
-        self.crop_size = int(crop_size or c.image_size)
-        if self.crop_size % self.patch_size:
-            raise ValueError(f"crop_size {self.crop_size} is not a multiple of the patch size "
-                             f"{self.patch_size}")  # fmt: skip
-        g = self.crop_size // self.patch_size
-        self.grid = (g, g)
-        self.tokens_per_frame = g * g
-        self.dim = int(c.hidden_size)
-        self.freeze, self.normalize, self.crop_fraction = freeze, normalize, float(crop_fraction)
-        if freeze:
-            self.model.requires_grad_(False)
-            self.model.eval()
+        self.model = load_hf_model(tf.Dinov2Model, tf.Dinov2Config, path, config, seed,
+                                   name="DINOv2", help_text=DINOV2_HELP, drop=_DERIVED)  # fmt: skip
+        c = self.model.config
+        self._finish(int(crop_size or c.image_size), int(c.patch_size), int(c.hidden_size),
+                     freeze, normalize, crop_fraction)  # fmt: skip
 
     @property
     def config(self):
@@ -161,32 +136,7 @@ class DinoEncoder(nn.Module):
                 if k not in _DERIVED and (k not in common or k == "layer_norm_eps")
                 and k not in ("model_type", "_name_or_path")}  # fmt: skip
 
-    def train(self, mode: bool = True) -> DinoEncoder:
-        super().train(mode)
-        if self.freeze:
-            self.model.eval()  # a frozen encoder never switches to train mode
-        return self
-
-    def forward(self, pixel_values: Tensor) -> Tensor:
-        """Normalised images (N, 3, crop, crop) -> patch tokens (N, P, d)."""
-        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze):
-            h = self.model(pixel_values=pixel_values).last_hidden_state[:, 1:]  # drop CLS
-        return F.layer_norm(h, (h.shape[-1],)) if self.normalize else h
-
-    def encode(self, rgb: Tensor, chunk: int = 256) -> Tensor:
-        """Frames -> per-frame patch tokens.
-
-        Args:
-            rgb: (..., H, W, 3) uint8 frames.
-            chunk: frames per encoder call (bounds the memory of long batches).
-
-        Returns:
-            (..., P, d) float32 tokens, P = :attr:`tokens_per_frame` in row-major patch order.
-        """
-        lead = rgb.shape[:-3]
-        device = next(self.model.parameters()).device
-        x = preprocess_frames(rgb.to(device), self.crop_size, self.crop_fraction)
-        x = x.reshape(-1, *x.shape[-3:])
-        out = [self(x[i : i + chunk]) for i in range(0, len(x), chunk)]
-        z = torch.cat(out) if out else x.new_zeros(0, self.tokens_per_frame, self.dim)
-        return z.reshape(*lead, self.tokens_per_frame, self.dim)
+    def tokens(self, frames: Tensor) -> Tensor:
+        """Normalised frames (N, 3, crop, crop) -> patch tokens (N, P, d), the CLS token
+        dropped."""
+        return self.model(pixel_values=frames).last_hidden_state[:, 1:]

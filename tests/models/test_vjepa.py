@@ -35,7 +35,7 @@ def test_local_folder_round_trip_gives_the_models_own_features(tiny_folder):
     clip = torch.randn(3, 1, 3, 32, 32)  # (B, T, C, H, W) one-frame clips
     with torch.no_grad():
         want = ref.get_vision_features(clip)
-        got = enc(clip)
+        got = enc(clip[:, 0])  # forward takes frames (N, 3, crop, crop)
     assert got.shape == (3, enc.tokens_per_frame, enc.dim) == (3, 4, 32)
     assert torch.equal(got, want)
     # the full pipeline from uint8 frames is the model applied to our preprocessing
