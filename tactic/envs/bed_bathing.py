@@ -72,7 +72,7 @@ from torchrl.data import Categorical, Unbounded
 
 from tactic import keys
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PlanningScene
-from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
+from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig, add_hand_tool
 from tactic.eval.metrics import wipe_coverage
 from tactic.geometry import mat_to_quat, rotation_angle
 from tactic.robots import Robot
@@ -331,16 +331,9 @@ def add_wheelchair(spec: mujoco.MjSpec, cfg: BedSceneConfig) -> None:
 
 def add_tool(spec: mujoco.MjSpec, robot: Robot, cfg: BedSceneConfig) -> None:
     """The sponge on a handle along the hand's z axis (gravity-compensated, like the arm)."""
-    hand = spec.body(robot.ee_link)
-    tool = hand.add_body(name=TOOL, gravcomp=1.0)
-    a, b, c = cfg.sponge_size
-    tool.add_geom(name=f"{TOOL}_handle", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                  size=[0.012, cfg.handle_length / 2, 0], pos=[0, 0, cfg.handle_length / 2],
-                  mass=0.05, rgba=list(_METAL_RGBA), contype=1, conaffinity=0)  # fmt: skip
-    tool.add_geom(name=SPONGE, type=mujoco.mjtGeom.mjGEOM_BOX, size=[a / 2, b / 2, c / 2],
-                  pos=[0, 0, cfg.handle_length + c / 2], mass=0.03, rgba=list(_SPONGE_RGBA),
-                  contype=1, conaffinity=0,
-                  friction=[cfg.sponge_friction, 0.005, 0.0001])  # fmt: skip
+    add_hand_tool(spec, robot, TOOL, SPONGE, cfg.sponge_size, cfg.handle_length, head_mass=0.03,
+                  friction=cfg.sponge_friction, handle_rgba=_METAL_RGBA,
+                  head_rgba=_SPONGE_RGBA)  # fmt: skip
 
 
 def tool_length(cfg: BedSceneConfig) -> float:

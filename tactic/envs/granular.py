@@ -61,7 +61,7 @@ from torchrl.data import Unbounded
 from tactic import keys
 from tactic.envs.arm import ENVS, ArmConfig, ArmEnv, PoseGoalMixin
 from tactic.envs.reach import _DOWN, add_table, solve_ik
-from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig
+from tactic.envs.scene import ArmIndex, CameraConfig, SceneConfig, add_hand_tool
 from tactic.eval.metrics import chamfer_distance_np
 from tactic.robots import Robot
 
@@ -123,16 +123,9 @@ class GranularConfig(ArmConfig):
 
 def add_pusher(spec: mujoco.MjSpec, robot: Robot, cfg: GranularSceneConfig) -> None:
     """The handle and the flat paddle along the hand's z axis (gravity-compensated)."""
-    hand = spec.body(robot.ee_link)
-    tool = hand.add_body(name=PUSHER, gravcomp=1.0)
-    w, t, h = cfg.paddle_size
-    tool.add_geom(name=f"{PUSHER}_handle", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                  size=[0.012, cfg.handle_length / 2, 0], pos=[0, 0, cfg.handle_length / 2],
-                  mass=0.05, rgba=list(_METAL_RGBA), contype=1, conaffinity=0)  # fmt: skip
-    tool.add_geom(name=PADDLE, type=mujoco.mjtGeom.mjGEOM_BOX, size=[w / 2, t / 2, h / 2],
-                  pos=[0, 0, cfg.handle_length + h / 2], mass=0.05, rgba=list(_PADDLE_RGBA),
-                  contype=1, conaffinity=0,
-                  friction=[cfg.particle_friction, 0.005, 0.0001])  # fmt: skip
+    add_hand_tool(spec, robot, PUSHER, PADDLE, cfg.paddle_size, cfg.handle_length, head_mass=0.05,
+                  friction=cfg.particle_friction, handle_rgba=_METAL_RGBA,
+                  head_rgba=_PADDLE_RGBA)  # fmt: skip
 
 
 def tool_length(cfg: GranularSceneConfig) -> float:

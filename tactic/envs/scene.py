@@ -100,6 +100,33 @@ def add_taxel_sites(spec: mujoco.MjSpec, robot: Robot, thickness: float = 0.004)
         )
 
 
+def add_hand_tool(
+    spec: mujoco.MjSpec,
+    robot: Robot,
+    name: str,
+    head: str,
+    head_size: tuple[float, float, float],
+    handle_length: float,
+    head_mass: float,
+    friction: float,
+    handle_rgba: tuple[float, ...],
+    head_rgba: tuple[float, ...],
+) -> None:
+    """A tool held by the hand: a handle of radius 12 mm along the hand's z axis and a box
+    head (full ``head_size`` m) at its end, in a gravity-compensated body ``name`` (like the
+    arm). Both geoms collide with the world but not with each other or the robot
+    (``conaffinity`` 0); the head's sliding friction is ``friction``.
+    """
+    tool = spec.body(robot.ee_link).add_body(name=name, gravcomp=1.0)
+    a, b, c = head_size
+    tool.add_geom(name=f"{name}_handle", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                  size=[0.012, handle_length / 2, 0], pos=[0, 0, handle_length / 2],
+                  mass=0.05, rgba=list(handle_rgba), contype=1, conaffinity=0)  # fmt: skip
+    tool.add_geom(name=head, type=mujoco.mjtGeom.mjGEOM_BOX, size=[a / 2, b / 2, c / 2],
+                  pos=[0, 0, handle_length + c / 2], mass=head_mass, rgba=list(head_rgba),
+                  contype=1, conaffinity=0, friction=[friction, 0.005, 0.0001])  # fmt: skip
+
+
 def build_arm_spec(robot: Robot, cfg: SceneConfig) -> mujoco.MjSpec:
     """The arm's scene as an ``MjSpec``: robot, taxel sites, floor, light, camera.
 
