@@ -4,11 +4,14 @@
     python scripts/suite_tables.py runs/suite30 --out docs/suite_tables.md --figure x.png
     python scripts/suite_tables.py runs/suite30 --seeds 0 29      # the suite's own seeds
     python scripts/suite_tables.py runs/suite30 --only tactic tactic-k   # some variants
+    python scripts/suite_tables.py results/maze_v2/* results/maze_v1/tactic-k  # one run a variant
 
 Reads the per-episode JSON files (so it also summarises a run still in progress) and
 prints, per paper table, our mean +- std (SR with a bootstrap 95% interval, FV with a
 bootstrap 95% interval of the mean) next to the values the paper reports, plus the cost of
 the run (control steps per second per worker). Missing episodes are counted and named.
+Several run folders may be given (e.g. one per variant); a variant found in two of them is an
+error, so no episode is counted twice.
 """
 
 from __future__ import annotations
@@ -59,16 +62,22 @@ TITLES = {
 
 
 def load_rows(
-    run: Path, seeds: tuple[int, int] | None = None, only: list[str] | None = None
+    run: Path | list[Path], seeds: tuple[int, int] | None = None, only: list[str] | None = None
 ) -> dict[str, list[dict]]:
-    """Episode rows per variant label; ``seeds`` (first, last) and ``only`` filter them."""
+    """Episode rows per variant label from one or more run folders; ``seeds`` (first, last)
+    and ``only`` filter them."""
     rows: dict[str, list[dict]] = {}
-    for f in sorted((run / "episodes").glob("*/*.json")):
-        if only is not None and f.parent.name not in only:
-            continue
-        r = json.loads(f.read_text())
-        if seeds is None or seeds[0] <= r["seed"] <= seeds[1]:
-            rows.setdefault(f.parent.name, []).append(r)
+    where: dict[str, Path] = {}
+    for folder in [run] if isinstance(run, Path) else run:
+        for f in sorted((folder / "episodes").glob("*/*.json")):
+            name = f.parent.name
+            if only is not None and name not in only:
+                continue
+            if where.setdefault(name, folder) != folder:
+                raise ValueError(f"variant {name} is in both {where[name]} and {folder}")
+            r = json.loads(f.read_text())
+            if seeds is None or seeds[0] <= r["seed"] <= seeds[1]:
+                rows.setdefault(name, []).append(r)
     return rows
 
 
@@ -89,7 +98,7 @@ def _fmt(m: float, s: float, nd: int = 1) -> str:
 
 
 def tables(
-    run: Path,
+    run: Path | list[Path],
     episodes: int | None = None,
     seeds: tuple[int, int] | None = None,
     only: list[str] | None = None,
@@ -130,9 +139,13 @@ def tables(
                 sr = paired_difference(rows[name], rows["tactic"], "success")
                 fv = paired_difference(rows[name], rows["tactic"], "fv")
                 jk = paired_difference(rows[name], rows["tactic"], "jerk")
+                fva = ""
+                if all("fv_all" in r for r in rows[name] + rows["tactic"]):
+                    a = paired_difference(rows[name], rows["tactic"], "fv_all")
+                    fva = f", FV-all {a[0]:+.1f} [{a[1]:+.1f}, {a[2]:+.1f}]"
                 out.append(
                     f"- {name}: SR {100 * sr[0]:+.1f} points [{100 * sr[1]:+.1f}, "
-                    f"{100 * sr[2]:+.1f}], FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}], "
+                    f"{100 * sr[2]:+.1f}], FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}]{fva}, "
                     f"jerk {jk[0]:+.1f} [{jk[1]:+.1f}, {jk[2]:+.1f}] over {sr[3]} seeds"
                 )
             out.append("")
@@ -164,7 +177,7 @@ def tables(
     return "\n".join(out) + "\n"
 
 
-def figure(run: Path, out: Path, seeds: tuple[int, int] | None = None) -> Path:
+def figure(run: Path | list[Path], out: Path, seeds: tuple[int, int] | None = None) -> Path:
     """Bar chart: SR (bootstrap 95% interval) and mean FV (95% interval) per variant."""
     import matplotlib
 
@@ -190,13 +203,14 @@ def figure(run: Path, out: Path, seeds: tuple[int, int] | None = None) -> Path:
         a.set_xticks(x, order, rotation=40, ha="right", fontsize=8)
         a.set_ylabel(label)
     n = max(s["episodes"] for s in summ) if summ else 0
-    fig.suptitle(f"{run.name}: {n} seeds per variant, 95% bootstrap intervals")
+    name = run.name if isinstance(run, Path) else ", ".join(sorted({r.parent.name for r in run}))
+    fig.suptitle(f"{name}: {n} seeds per variant, 95% bootstrap intervals")
     return save_figure(fig, out)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("run", type=Path)
+    p.add_argument("run", type=Path, nargs="+", help="run folder(s) of `tactic eval`")
     p.add_argument("--episodes", type=int, default=30, help="episodes expected per variant")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--figure", type=Path, default=None, help="also write a bar chart (png)")

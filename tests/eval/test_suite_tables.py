@@ -1,0 +1,47 @@
+"""scripts/suite_tables.py over several run folders: merged by variant, never counted twice."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location(
+        "suite_tables", ROOT / "scripts" / "suite_tables.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _write(run: Path, controller: str, seed: int, success: bool, fv: int, fv_all: int) -> None:
+    folder = run / "episodes" / controller
+    folder.mkdir(parents=True, exist_ok=True)
+    row = dict(controller=controller, task="maze", seed=seed, success=success, steps=100,
+               ttc_s=2.5 if success else float("nan"), fv=fv, fv_all=fv_all, jerk=1.0,
+               jerk_after_1s=1.0, action_mag=0.5, max_force=10.0, final_goal_dist=0.1,
+               plan_ms_median=5.0, wall_s=3.0)  # fmt: skip
+    (folder / f"{seed}.json").write_text(json.dumps(row))
+
+
+def test_rows_of_several_run_folders_and_paired_fv_all(tmp_path):
+    mod = _module()
+    a, b = tmp_path / "a", tmp_path / "b"
+    for seed in range(3):
+        _write(a, "tactic", seed, True, fv=10, fv_all=20)
+        _write(b, "tactic-notac", seed, seed == 0, fv=10 + seed, fv_all=20 + 3 * seed)
+    rows = mod.load_rows([a, b])
+    assert sorted(rows) == ["tactic", "tactic-notac"] and len(rows["tactic-notac"]) == 3
+    md = mod.tables([a, b], only=["tactic", "tactic-notac"])
+    # notac - tactic per seed: SR (0, -1, -1), FV (0, 1, 2), FV-all (0, 3, 6)
+    line = next(ln for ln in md.splitlines() if ln.startswith("- tactic-notac"))
+    assert "SR -66.7 points" in line and "FV +1.0" in line and "FV-all +3.0" in line
+    assert "over 3 seeds" in line
+    # the same variant in two folders would be counted twice: refused
+    _write(b, "tactic", 5, True, fv=0, fv_all=0)
+    with pytest.raises(ValueError, match="variant tactic is in both"):
+        mod.load_rows([a, b])
