@@ -4,6 +4,9 @@
 # 0.1) and at points between the defaults and the offline sweep's choice (which failed in
 # closed loop). One `tactic eval` run folder per point under ${OUT:-runs/tune_cl_v1}; each is
 # resumable. Prints one summary line per point (scripts/compare_runs.py pairs them by seed).
+# The rule, fixed before the runs: a point replaces the defaults only if it solves more of the
+# five seeds; at equal successes the defaults stay (five seeds cannot separate FV differences,
+# and a change of weights means rerunning every variant of the study).
 #   bash scripts/maze_tune_closed_loop_v1.sh
 set -euo pipefail
 export OMP_NUM_THREADS=1
