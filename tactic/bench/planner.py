@@ -14,7 +14,9 @@ Three parts:
    the equal-work comparison. Reported: latency per planning step, and the task cost each
    reaches in closed loop when every control step gets the same wall-clock budget (each
    planner iterates as often as the budget allows, at least once).
-3. **Full control steps** of a named controller in a real episode (:func:`bench_controller`).
+3. **Full control steps** of any registered controller in a real episode
+   (:func:`bench_controller`): the controller call, the environment step and steps/s for
+   every one, and the MPPI planner's stage breakdown for TACTIC and its variants.
 
 Times are taken by :func:`tactic.bench.timing.median_ms` (and :func:`~tactic.bench.timing.timed`
 inside a control loop); the closed loop's per-step budget is a deadline, not a measurement.
@@ -331,23 +333,67 @@ def _closed_loop(robot, name: str, n: int, h: int, steps: int, budget: float):
 
 
 def bench_controller(
-    name: str = "tactic", steps: int = 120, seed: int = 0, task: str = "maze", **controller_kwargs
+    name: str = "tactic",
+    steps: int = 120,
+    seed: int = 0,
+    task: str = "maze",
+    untrained: bool = False,
+    env_options: dict | None = None,
+    **controller_kwargs,
 ) -> dict:
-    """Latency breakdown of full control steps in a real episode of ``task`` (paper Appendix A).
+    """Latency of full control steps of controller ``name`` in a real episode of ``task``.
 
-    Parts (median / p90 ms over ``steps`` steps, episodes restarted when they end): render,
-    proximity-mask generation, encoding, sampling + shaping + QP, kinematic rollout, latent
-    (draft) rollout and decoding, full-model re-scoring, scoring, MPPI update, the
-    controller's own latency (mask + planner call; the camera and physics of a real robot
-    are not part of it) and the whole simulated step (planner call + environment step).
-    ``controller_kwargs`` go to ``make_controller`` (checkpoints, configs).
+    Every registered controller gets the generic figures (median / p90 ms over ``steps``
+    steps, episodes restarted when they end): the controller call (``call``; also its mean
+    and maximum, since a chunking policy such as Diffusion Policy pays its sampling every
+    few steps), the proximity mask plus the call (``controller``: what a real robot's
+    controller computes; the camera and physics of a real robot are not part of it), the
+    environment step (``env_step``, with the environment's own parts: render, mask, ...),
+    the whole simulated step (``control_step``) and ``steps_per_s``, simulated control steps
+    per second of wall time (calls plus environment steps).
+
+    A controller that plans with :class:`~tactic.planners.mppi.MPPI` (TACTIC and its
+    variants, paper Appendix A) adds its breakdown: sampling + shaping + QP, kinematic
+    rollout, latent (draft) rollout and decoding, full-model re-scoring, scoring, MPPI
+    update, the fraction of steps on the full model, and the call again as ``planner``.
+
+    Args:
+        name: a registered controller.
+        steps: timed control steps.
+        seed: the episode seed.
+        task: a registered task.
+        untrained: build the controller's model untrained from its shipped config
+            (:mod:`tactic.bench.untrained`; TD-MPC2, DreamerV3) and time that: the result
+            says ``"untrained": true`` and describes the weights.
+        env_options: keywords of ``tactic.envs.make`` (e.g. ``image_size``).
+        **controller_kwargs: keywords of ``make_controller`` (checkpoints, configs).
+
+    Raises:
+        FileNotFoundError: a checkpoint the controller needs is missing (from the
+            controller; pass it, or ``untrained=True`` where :data:`~tactic.bench.
+            untrained.UNTRAINED` has the controller).
+        ValueError: ``untrained`` together with the checkpoint it replaces.
     """
+    import tempfile
+
     from tactic.envs import make
     from tactic.planners.controller import CONTROLLERS, make_controller
 
-    env = make(task, seed=seed, images=CONTROLLERS[name].uses_images)
-    ctrl = make_controller(name, task=env.task, **controller_kwargs)
-    model = ctrl.mppi.model
+    info = CONTROLLERS[name]  # an unknown name: KeyError listing the known ones
+    env = make(task, seed=seed, images=info.uses_images, **(env_options or {}))
+    weights = None
+    with tempfile.TemporaryDirectory(prefix="tactic-untrained-") as tmp:
+        try:
+            if untrained:
+                weights = _untrained_weights(name, info.uses_images, env, tmp, controller_kwargs)
+                controller_kwargs = {**controller_kwargs, **weights["checkpoint"]}
+            ctrl = make_controller(name, task=env.task, **controller_kwargs)
+        except BaseException:
+            env.close()
+            raise
+    mppi = getattr(ctrl, "mppi", None)
+    breakdown = isinstance(mppi, MPPI)  # TACTIC's planner: its own stage timings
+    model = mppi.model if breakdown else None
     parts: dict[str, list[float]] = {}
 
     def add(k, v):
@@ -362,22 +408,25 @@ def bench_controller(
             ctrl(td)
         with timed(own, "env_step"):
             out = env.step(td)["next"]
-        st = ctrl.mppi.stats
-        for k in ("sample_ms", "cost_ms", "update_ms"):
-            add(k, st[k])
-        tm = getattr(model, "timings", {})
-        for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
-            if k in tm:
-                add(k, tm[k])
-        if not tm:
-            add("kinematic_ms", st["rollout_ms"])
-        if "full_model_all" in tm:
-            add("full_model_all", tm["full_model_all"])
+        if breakdown:
+            st = mppi.stats
+            for k in ("sample_ms", "cost_ms", "update_ms"):
+                add(k, st[k])
+            tm = getattr(model, "timings", {})
+            for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
+                if k in tm:
+                    add(k, tm[k])
+            if not tm:
+                add("kinematic_ms", st["rollout_ms"])
+            if "full_model_all" in tm:
+                add("full_model_all", tm["full_model_all"])
         for k, v in env.timings.items():
             add(k, v)
-        add("planner_ms", own["planner_ms"])
+        if breakdown:
+            add("planner_ms", own["planner_ms"])
+        add("call_ms", own["planner_ms"])
         # what the controller itself spends: the proximity mask (computed with the
-        # observation) and the planner call; simulation and rendering stand in for hardware
+        # observation) and the controller call; simulation and rendering stand in for hardware
         add("controller_ms", own["planner_ms"] + env.timings.get("mask_ms", 0.0))
         add("env_step_ms", own["env_step_ms"])
         add("control_step_ms", own["planner_ms"] + own["env_step_ms"])
@@ -386,11 +435,41 @@ def bench_controller(
             td = env.reset()
             ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
     env.close()
-    res = {"controller": name, "steps": steps}
+    res = {"controller": name, "task": task, "steps": steps, "untrained": weights is not None}
+    if weights is not None:
+        res["weights"] = weights["info"]
     for k, v in parts.items():
         if k == "full_model_all":
             res["fraction_steps_full_model"] = float(np.mean(v))
             continue
         res[k.replace("_ms", "_median_ms")] = float(np.median(v))
         res[k.replace("_ms", "_p90_ms")] = float(np.percentile(v, 90))
+    res["call_mean_ms"] = float(np.mean(parts["call_ms"]))
+    res["call_max_ms"] = float(np.max(parts["call_ms"]))
+    res["steps_per_s"] = 1e3 * steps / float(np.sum(parts["control_step_ms"]))
     return res
+
+
+def _untrained_weights(name: str, images: bool, env, tmp: str, controller_kwargs: dict) -> dict:
+    """The untrained checkpoint of ``name`` for ``env``, written in ``tmp``."""
+    from tactic.bench.untrained import UNTRAINED, untrained_checkpoint
+
+    if name not in UNTRAINED:
+        raise ValueError(
+            f"controller {name!r} has no untrained build (those with one: {sorted(UNTRAINED)}); "
+            "it ships its checkpoints or needs none"
+        )
+    keyword = UNTRAINED[name].keyword
+    if controller_kwargs.get(keyword) is not None:
+        raise ValueError(f"untrained replaces the {keyword} checkpoint: give one or the other")
+    size = None
+    if images:
+        obs = env.reset()
+        size = tuple(obs.get(keys.RGB).shape[-3:-1])  # (H, W) px
+    out = untrained_checkpoint(name, env.task, size, f"{tmp}/{keyword}_untrained.ckpt")
+    info = out.pop("info")
+    info["note"] = (
+        "untrained weights (seeded initialisation of the config's model): the "
+        "timings hold, the actions are meaningless"
+    )
+    return {"checkpoint": out, "info": info}

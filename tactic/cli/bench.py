@@ -5,6 +5,7 @@ tactic bench env [--task granular] # a task's step with and without images (Maze
 tactic bench kinematics --device cuda --batch 1000 30
 tactic bench planner               # TACTIC-K planning step, and peers side by side
 tactic bench controller --controller tactic --all-full
+tactic bench controller --controller tdmpc2-cpu --task maze --untrained   # no checkpoint shipped
 tactic bench world-model-gates     # can the world model help the planner? (docs/world_model.md)
 tactic bench world-model-gates --controller tactic-notac --seeds 0 1 --states 40
 tactic bench world-model-gates --task maze --seeds 100 101 102 103 104 --candidates 100 \
@@ -66,6 +67,13 @@ def main(argv: list[str] | None = None) -> int:
         "--all-full",
         action="store_true",
         help="also time the full model scoring every particle (no two-fidelity)",
+    )
+    c.add_argument(
+        "--untrained",
+        action="store_true",
+        help="time a baseline whose checkpoint is not shipped (tdmpc2, tdmpc2-cpu, dreamerv3) "
+        "at the seeded initialisation of its configs/maze/ model (latency only; the JSON "
+        "says untrained)",
     )
     e = sub.add_parser("env", help="a task's environment step (default: the Maze)")
     e.add_argument("--steps", type=positive_int, default=100)
@@ -164,16 +172,30 @@ def _controller(p: VerbParser, args) -> dict:
     import dataclasses
 
     from tactic.bench.planner import bench_controller
+    from tactic.bench.untrained import UNTRAINED
+    from tactic.cli.options import CHECKPOINT_OPTIONS
+    from tactic.eval.experiment import controller_checkpoints
     from tactic.planners.hybrid import HybridConfig
 
     kw = _controller_checkpoints(p, args)
-    with checkpoint_dir(args.checkpoints):
-        res = {"two_fidelity": bench_controller(args.controller, args.steps, task=args.task, **kw)}
-        if args.all_full:
-            full = dataclasses.replace(HybridConfig(), two_fidelity=False)
-            res["all_full"] = bench_controller(
-                args.controller, args.steps, task=args.task, hybrid=full, **kw
-            )
+    run = {"task": args.task, "untrained": args.untrained, **kw}
+    try:
+        with checkpoint_dir(args.checkpoints):
+            res = {"two_fidelity": bench_controller(args.controller, args.steps, **run)}
+            if args.all_full:
+                full = dataclasses.replace(HybridConfig(), two_fidelity=False)
+                res["all_full"] = bench_controller(args.controller, args.steps, hybrid=full, **run)
+    except FileNotFoundError as e:  # a checkpoint the controller needs: say what to pass
+        takes = controller_checkpoints(args.controller, dict.fromkeys(CHECKPOINT_OPTIONS, ""))
+        flags = " / ".join(CHECKPOINT_OPTIONS[k][0] + " FILE" for k in takes)
+        hint = f"pass {flags} or --checkpoints DIR" if flags else "pass --checkpoints DIR"
+        if args.controller in UNTRAINED:
+            hint += ", or --untrained to time its config's architecture untrained"
+        p.error(f"{args.controller}: {e} ({hint})")
+    except ValueError as e:  # --untrained with the checkpoint it replaces, or no such build
+        if not args.untrained:
+            raise
+        p.error(str(e))
     return res
 
 
