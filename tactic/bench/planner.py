@@ -374,80 +374,129 @@ def bench_controller(
             untrained.UNTRAINED` has the controller).
         ValueError: ``untrained`` together with the checkpoint it replaces.
     """
-    import tempfile
+    bench = ControllerBench(name, seed, task, untrained, env_options, **controller_kwargs)
+    try:
+        bench.run(steps)
+    finally:
+        bench.close()
+    return bench.result()
 
-    from tactic.envs import make
-    from tactic.planners.controller import CONTROLLERS, make_controller
 
-    info = CONTROLLERS[name]  # an unknown name: KeyError listing the known ones
-    env = make(task, seed=seed, images=info.uses_images, **(env_options or {}))
-    weights = None
-    with tempfile.TemporaryDirectory(prefix="tactic-untrained-") as tmp:
-        try:
-            if untrained:
-                weights = _untrained_weights(name, info.uses_images, env, tmp, controller_kwargs)
-                controller_kwargs = {**controller_kwargs, **weights["checkpoint"]}
-            ctrl = make_controller(name, task=env.task, **controller_kwargs)
-        except BaseException:
-            env.close()
-            raise
-    mppi = getattr(ctrl, "mppi", None)
-    breakdown = isinstance(mppi, MPPI)  # TACTIC's planner: its own stage timings
-    model = mppi.model if breakdown else None
-    parts: dict[str, list[float]] = {}
+class ControllerBench:
+    """One controller in its own seeded episode of ``task``, timed step by step.
 
-    def add(k, v):
-        parts.setdefault(k, []).append(float(v))
+    :func:`bench_controller` is ``run(steps)`` once; calling :meth:`run` on several benches in
+    turn interleaves them, so that controllers compared on a shared, loaded machine see the
+    same load (``scripts/bench_controllers.py``). The arguments are those of
+    :func:`bench_controller`.
+    """
 
-    env.set_seed(seed)
-    td = env.reset()
-    ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
-    for _ in range(steps):
-        own: dict[str, float] = {}
-        with timed(own, "planner"):
-            ctrl(td)
-        with timed(own, "env_step"):
-            out = env.step(td)["next"]
-        if breakdown:
-            st = mppi.stats
-            for k in ("sample_ms", "cost_ms", "update_ms"):
-                add(k, st[k])
-            tm = getattr(model, "timings", {})
-            for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
-                if k in tm:
-                    add(k, tm[k])
-            if not tm:
-                add("kinematic_ms", st["rollout_ms"])
-            if "full_model_all" in tm:
-                add("full_model_all", tm["full_model_all"])
-        for k, v in env.timings.items():
-            add(k, v)
-        if breakdown:
-            add("planner_ms", own["planner_ms"])
-        add("call_ms", own["planner_ms"])
-        # what the controller itself spends: the proximity mask (computed with the
-        # observation) and the controller call; simulation and rendering stand in for hardware
-        add("controller_ms", own["planner_ms"] + env.timings.get("mask_ms", 0.0))
-        add("env_step_ms", own["env_step_ms"])
-        add("control_step_ms", own["planner_ms"] + own["env_step_ms"])
-        td = out
-        if out.get(keys.DONE).item():
-            td = env.reset()
-            ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
-    env.close()
-    res = {"controller": name, "task": task, "steps": steps, "untrained": weights is not None}
-    if weights is not None:
-        res["weights"] = weights["info"]
-    for k, v in parts.items():
-        if k == "full_model_all":
-            res["fraction_steps_full_model"] = float(np.mean(v))
-            continue
-        res[k.replace("_ms", "_median_ms")] = float(np.median(v))
-        res[k.replace("_ms", "_p90_ms")] = float(np.percentile(v, 90))
-    res["call_mean_ms"] = float(np.mean(parts["call_ms"]))
-    res["call_max_ms"] = float(np.max(parts["call_ms"]))
-    res["steps_per_s"] = 1e3 * steps / float(np.sum(parts["control_step_ms"]))
-    return res
+    def __init__(
+        self,
+        name: str = "tactic",
+        seed: int = 0,
+        task: str = "maze",
+        untrained: bool = False,
+        env_options: dict | None = None,
+        **controller_kwargs,
+    ) -> None:
+        import tempfile
+
+        from tactic.envs import make
+        from tactic.planners.controller import CONTROLLERS, make_controller
+
+        info = CONTROLLERS[name]  # an unknown name: KeyError listing the known ones
+        self.name, self.task, self.seed = name, task, seed
+        self.env = env = make(task, seed=seed, images=info.uses_images, **(env_options or {}))
+        self.weights = None
+        with tempfile.TemporaryDirectory(prefix="tactic-untrained-") as tmp:
+            try:
+                if untrained:
+                    self.weights = _untrained_weights(
+                        name, info.uses_images, env, tmp, controller_kwargs
+                    )
+                    controller_kwargs = {**controller_kwargs, **self.weights["checkpoint"]}
+                self.ctrl = make_controller(name, task=env.task, **controller_kwargs)
+            except BaseException:
+                env.close()
+                raise
+        mppi = getattr(self.ctrl, "mppi", None)
+        self.breakdown = isinstance(mppi, MPPI)  # TACTIC's planner: its own stage timings
+        self.parts: dict[str, list[float]] = {}
+        self.steps = 0
+        env.set_seed(seed)
+        self.td = env.reset()
+        self._reset_controller()
+
+    def _reset_controller(self) -> None:
+        ctrl = self.ctrl
+        ctrl.reset(self.env.goal_observation() if ctrl.needs_goal_observation else None)
+
+    def _add(self, k: str, v: float) -> None:
+        self.parts.setdefault(k, []).append(float(v))
+
+    def run(self, steps: int) -> None:
+        """``steps`` more control steps of the episode (a new one starts when it ends)."""
+        env, ctrl, add = self.env, self.ctrl, self._add
+        mppi = ctrl.mppi if self.breakdown else None
+        model = mppi.model if self.breakdown else None
+        td = self.td
+        for _ in range(steps):
+            own: dict[str, float] = {}
+            with timed(own, "planner"):
+                ctrl(td)
+            with timed(own, "env_step"):
+                out = env.step(td)["next"]
+            if self.breakdown:
+                st = mppi.stats
+                for k in ("sample_ms", "cost_ms", "update_ms"):
+                    add(k, st[k])
+                tm = getattr(model, "timings", {})
+                for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
+                    if k in tm:
+                        add(k, tm[k])
+                if not tm:
+                    add("kinematic_ms", st["rollout_ms"])
+                if "full_model_all" in tm:
+                    add("full_model_all", tm["full_model_all"])
+            for k, v in env.timings.items():
+                add(k, v)
+            if self.breakdown:
+                add("planner_ms", own["planner_ms"])
+            add("call_ms", own["planner_ms"])
+            # what the controller itself spends: the proximity mask (computed with the
+            # observation) and the controller call; simulation and rendering stand in for
+            # hardware
+            add("controller_ms", own["planner_ms"] + env.timings.get("mask_ms", 0.0))
+            add("env_step_ms", own["env_step_ms"])
+            add("control_step_ms", own["planner_ms"] + own["env_step_ms"])
+            td = out
+            if out.get(keys.DONE).item():
+                td = env.reset()
+                self._reset_controller()
+            self.steps += 1
+        self.td = td
+
+    def close(self) -> None:
+        self.env.close()
+
+    def result(self) -> dict:
+        """The figures of the steps run so far (see :func:`bench_controller`)."""
+        parts = self.parts
+        res = {"controller": self.name, "task": self.task, "steps": self.steps,
+               "untrained": self.weights is not None}  # fmt: skip
+        if self.weights is not None:
+            res["weights"] = self.weights["info"]
+        for k, v in parts.items():
+            if k == "full_model_all":
+                res["fraction_steps_full_model"] = float(np.mean(v))
+                continue
+            res[k.replace("_ms", "_median_ms")] = float(np.median(v))
+            res[k.replace("_ms", "_p90_ms")] = float(np.percentile(v, 90))
+        res["call_mean_ms"] = float(np.mean(parts["call_ms"]))
+        res["call_max_ms"] = float(np.max(parts["call_ms"]))
+        res["steps_per_s"] = 1e3 * self.steps / float(np.sum(parts["control_step_ms"]))
+        return res
 
 
 def _untrained_weights(name: str, images: bool, env, tmp: str, controller_kwargs: dict) -> dict:

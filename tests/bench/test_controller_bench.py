@@ -151,3 +151,20 @@ def test_untrained_flag_times_the_shipped_config_and_says_so(tmp_path, monkeypat
     assert r["untrained"] is True and "meaningless" in r["weights"]["note"]
     assert r["weights"]["config"].endswith("configs/maze/tdmpc2.yaml")
     json.dumps(r)  # JSON-ready
+
+
+def test_interleaved_benches_continue_their_own_episodes():
+    from tactic.bench.planner import ControllerBench
+
+    a, b = ControllerBench("joint-p", task="maze"), ControllerBench("straight-ee", task="maze")
+    try:
+        for _ in range(2):
+            a.run(2)
+            b.run(3)
+    finally:
+        a.close()
+        b.close()
+    ra, rb = a.result(), b.result()
+    assert (ra["steps"], rb["steps"]) == (4, 6) and len(a.parts["call_ms"]) == 4
+    _check_generic(ra, 4)
+    _check_generic(rb, 6)
