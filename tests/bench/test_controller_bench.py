@@ -74,9 +74,9 @@ def test_a_tiny_diffusion_policy_pays_its_chunks_every_t_a_steps(tmp_path):
     path = tmp_path / "dp.ckpt"
     torch.save({"state_dict": policy.state_dict(), "hyper_parameters": dict(policy.hparams)},
                path)  # fmt: skip
-    r = bench_controller("diffusion-policy", steps=8, task="maze", diffusion_policy=str(path),
+    r = bench_controller("diffusion-policy", steps=5, task="maze", diffusion_policy=str(path),
                          env_options={"image_size": 16})  # fmt: skip
-    _check_generic(r, 8)
+    _check_generic(r, 5)
     assert not MPPI_ONLY & set(r)
     assert r["render_median_ms"] > 0 and r["mask_median_ms"] > 0  # the env's own parts
     # a chunk is sampled on steps 0 and 4: the two slowest calls; the others pop the queue
