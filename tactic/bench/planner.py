@@ -14,7 +14,9 @@ Three parts:
    the equal-work comparison. Reported: latency per planning step, and the task cost each
    reaches in closed loop when every control step gets the same wall-clock budget (each
    planner iterates as often as the budget allows, at least once).
-3. **Full control steps** of a named controller in a real episode (:func:`bench_controller`).
+3. **Full control steps** of any registered controller in a real episode
+   (:func:`bench_controller`): the controller call, the environment step and steps/s for
+   every one, and the MPPI planner's stage breakdown for TACTIC and its variants.
 
 Times are taken by :func:`tactic.bench.timing.median_ms` (and :func:`~tactic.bench.timing.timed`
 inside a control loop); the closed loop's per-step budget is a deadline, not a measurement.
@@ -331,66 +333,192 @@ def _closed_loop(robot, name: str, n: int, h: int, steps: int, budget: float):
 
 
 def bench_controller(
-    name: str = "tactic", steps: int = 120, seed: int = 0, task: str = "maze", **controller_kwargs
+    name: str = "tactic",
+    steps: int = 120,
+    seed: int = 0,
+    task: str = "maze",
+    untrained: bool = False,
+    env_options: dict | None = None,
+    **controller_kwargs,
 ) -> dict:
-    """Latency breakdown of full control steps in a real episode of ``task`` (paper Appendix A).
+    """Latency of full control steps of controller ``name`` in a real episode of ``task``.
 
-    Parts (median / p90 ms over ``steps`` steps, episodes restarted when they end): render,
-    proximity-mask generation, encoding, sampling + shaping + QP, kinematic rollout, latent
-    (draft) rollout and decoding, full-model re-scoring, scoring, MPPI update, the
-    controller's own latency (mask + planner call; the camera and physics of a real robot
-    are not part of it) and the whole simulated step (planner call + environment step).
-    ``controller_kwargs`` go to ``make_controller`` (checkpoints, configs).
+    Every registered controller gets the generic figures (median / p90 ms over ``steps``
+    steps, episodes restarted when they end): the controller call (``call``; also its mean
+    and maximum, since a chunking policy such as Diffusion Policy pays its sampling every
+    few steps), the proximity mask plus the call (``controller``: what a real robot's
+    controller computes; the camera and physics of a real robot are not part of it), the
+    environment step (``env_step``, with the environment's own parts: render, mask, ...),
+    the whole simulated step (``control_step``) and ``steps_per_s``, simulated control steps
+    per second of wall time (calls plus environment steps).
+
+    A controller that plans with :class:`~tactic.planners.mppi.MPPI` (TACTIC and its
+    variants, paper Appendix A) adds its breakdown: sampling + shaping + QP, kinematic
+    rollout, latent (draft) rollout and decoding, full-model re-scoring, scoring, MPPI
+    update, the fraction of steps on the full model, and the call again as ``planner``.
+
+    Args:
+        name: a registered controller.
+        steps: timed control steps.
+        seed: the episode seed.
+        task: a registered task.
+        untrained: build the controller's model untrained from its shipped config
+            (:mod:`tactic.bench.untrained`; TD-MPC2, DreamerV3) and time that: the result
+            says ``"untrained": true`` and describes the weights.
+        env_options: keywords of ``tactic.envs.make`` (e.g. ``image_size``).
+        **controller_kwargs: keywords of ``make_controller`` (checkpoints, configs).
+
+    Raises:
+        FileNotFoundError: a checkpoint the controller needs is missing (from the
+            controller; pass it, or ``untrained=True`` where :data:`~tactic.bench.
+            untrained.UNTRAINED` has the controller).
+        ValueError: ``untrained`` together with the checkpoint it replaces.
     """
-    from tactic.envs import make
-    from tactic.planners.controller import CONTROLLERS, make_controller
+    bench = ControllerBench(name, seed, task, untrained, env_options, **controller_kwargs)
+    try:
+        bench.run(steps)
+    finally:
+        bench.close()
+    return bench.result()
 
-    env = make(task, seed=seed, images=CONTROLLERS[name].uses_images)
-    ctrl = make_controller(name, task=env.task, **controller_kwargs)
-    model = ctrl.mppi.model
-    parts: dict[str, list[float]] = {}
 
-    def add(k, v):
-        parts.setdefault(k, []).append(float(v))
+class ControllerBench:
+    """One controller in its own seeded episode of ``task``, timed step by step.
 
-    env.set_seed(seed)
-    td = env.reset()
-    ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
-    for _ in range(steps):
-        own: dict[str, float] = {}
-        with timed(own, "planner"):
-            ctrl(td)
-        with timed(own, "env_step"):
-            out = env.step(td)["next"]
-        st = ctrl.mppi.stats
-        for k in ("sample_ms", "cost_ms", "update_ms"):
-            add(k, st[k])
-        tm = getattr(model, "timings", {})
-        for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
-            if k in tm:
-                add(k, tm[k])
-        if not tm:
-            add("kinematic_ms", st["rollout_ms"])
-        if "full_model_all" in tm:
-            add("full_model_all", tm["full_model_all"])
-        for k, v in env.timings.items():
-            add(k, v)
-        add("planner_ms", own["planner_ms"])
-        # what the controller itself spends: the proximity mask (computed with the
-        # observation) and the planner call; simulation and rendering stand in for hardware
-        add("controller_ms", own["planner_ms"] + env.timings.get("mask_ms", 0.0))
-        add("env_step_ms", own["env_step_ms"])
-        add("control_step_ms", own["planner_ms"] + own["env_step_ms"])
-        td = out
-        if out.get(keys.DONE).item():
-            td = env.reset()
-            ctrl.reset(env.goal_observation() if ctrl.needs_goal_observation else None)
-    env.close()
-    res = {"controller": name, "steps": steps}
-    for k, v in parts.items():
-        if k == "full_model_all":
-            res["fraction_steps_full_model"] = float(np.mean(v))
-            continue
-        res[k.replace("_ms", "_median_ms")] = float(np.median(v))
-        res[k.replace("_ms", "_p90_ms")] = float(np.percentile(v, 90))
-    return res
+    :func:`bench_controller` is ``run(steps)`` once; calling :meth:`run` on several benches in
+    turn interleaves them, so that controllers compared on a shared, loaded machine see the
+    same load (``scripts/bench_controllers.py``). The arguments are those of
+    :func:`bench_controller`.
+    """
+
+    def __init__(
+        self,
+        name: str = "tactic",
+        seed: int = 0,
+        task: str = "maze",
+        untrained: bool = False,
+        env_options: dict | None = None,
+        **controller_kwargs,
+    ) -> None:
+        import tempfile
+
+        from tactic.envs import make
+        from tactic.planners.controller import CONTROLLERS, make_controller
+
+        info = CONTROLLERS[name]  # an unknown name: KeyError listing the known ones
+        self.name, self.task, self.seed = name, task, seed
+        self.env = env = make(task, seed=seed, images=info.uses_images, **(env_options or {}))
+        self.weights = None
+        with tempfile.TemporaryDirectory(prefix="tactic-untrained-") as tmp:
+            try:
+                if untrained:
+                    self.weights = _untrained_weights(
+                        name, info.uses_images, env, tmp, controller_kwargs
+                    )
+                    controller_kwargs = {**controller_kwargs, **self.weights["checkpoint"]}
+                self.ctrl = make_controller(name, task=env.task, **controller_kwargs)
+            except BaseException:
+                env.close()
+                raise
+        mppi = getattr(self.ctrl, "mppi", None)
+        self.breakdown = isinstance(mppi, MPPI)  # TACTIC's planner: its own stage timings
+        self.parts: dict[str, list[float]] = {}
+        self.steps = 0
+        env.set_seed(seed)
+        self.td = env.reset()
+        self._reset_controller()
+
+    def _reset_controller(self) -> None:
+        ctrl = self.ctrl
+        ctrl.reset(self.env.goal_observation() if ctrl.needs_goal_observation else None)
+
+    def _add(self, k: str, v: float) -> None:
+        self.parts.setdefault(k, []).append(float(v))
+
+    def run(self, steps: int) -> None:
+        """``steps`` more control steps of the episode (a new one starts when it ends)."""
+        env, ctrl, add = self.env, self.ctrl, self._add
+        mppi = ctrl.mppi if self.breakdown else None
+        model = mppi.model if self.breakdown else None
+        td = self.td
+        for _ in range(steps):
+            own: dict[str, float] = {}
+            with timed(own, "planner"):
+                ctrl(td)
+            with timed(own, "env_step"):
+                out = env.step(td)["next"]
+            if self.breakdown:
+                st = mppi.stats
+                for k in ("sample_ms", "cost_ms", "update_ms"):
+                    add(k, st[k])
+                tm = getattr(model, "timings", {})
+                for k in ("encode_ms", "kinematic_ms", "latent_ms", "decode_ms", "rescore_ms"):
+                    if k in tm:
+                        add(k, tm[k])
+                if not tm:
+                    add("kinematic_ms", st["rollout_ms"])
+                if "full_model_all" in tm:
+                    add("full_model_all", tm["full_model_all"])
+            for k, v in env.timings.items():
+                add(k, v)
+            if self.breakdown:
+                add("planner_ms", own["planner_ms"])
+            add("call_ms", own["planner_ms"])
+            # what the controller itself spends: the proximity mask (computed with the
+            # observation) and the controller call; simulation and rendering stand in for
+            # hardware
+            add("controller_ms", own["planner_ms"] + env.timings.get("mask_ms", 0.0))
+            add("env_step_ms", own["env_step_ms"])
+            add("control_step_ms", own["planner_ms"] + own["env_step_ms"])
+            td = out
+            if out.get(keys.DONE).item():
+                td = env.reset()
+                self._reset_controller()
+            self.steps += 1
+        self.td = td
+
+    def close(self) -> None:
+        self.env.close()
+
+    def result(self) -> dict:
+        """The figures of the steps run so far (see :func:`bench_controller`)."""
+        parts = self.parts
+        res = {"controller": self.name, "task": self.task, "steps": self.steps,
+               "untrained": self.weights is not None}  # fmt: skip
+        if self.weights is not None:
+            res["weights"] = self.weights["info"]
+        for k, v in parts.items():
+            if k == "full_model_all":
+                res["fraction_steps_full_model"] = float(np.mean(v))
+                continue
+            res[k.replace("_ms", "_median_ms")] = float(np.median(v))
+            res[k.replace("_ms", "_p90_ms")] = float(np.percentile(v, 90))
+        res["call_mean_ms"] = float(np.mean(parts["call_ms"]))
+        res["call_max_ms"] = float(np.max(parts["call_ms"]))
+        res["steps_per_s"] = 1e3 * self.steps / float(np.sum(parts["control_step_ms"]))
+        return res
+
+
+def _untrained_weights(name: str, images: bool, env, tmp: str, controller_kwargs: dict) -> dict:
+    """The untrained checkpoint of ``name`` for ``env``, written in ``tmp``."""
+    from tactic.bench.untrained import UNTRAINED, untrained_checkpoint
+
+    if name not in UNTRAINED:
+        raise ValueError(
+            f"controller {name!r} has no untrained build (those with one: {sorted(UNTRAINED)}); "
+            "it ships its checkpoints or needs none"
+        )
+    keyword = UNTRAINED[name].keyword
+    if controller_kwargs.get(keyword) is not None:
+        raise ValueError(f"untrained replaces the {keyword} checkpoint: give one or the other")
+    size = None
+    if images:
+        obs = env.reset()
+        size = tuple(obs.get(keys.RGB).shape[-3:-1])  # (H, W) px
+    out = untrained_checkpoint(name, env.task, size, f"{tmp}/{keyword}_untrained.ckpt")
+    info = out.pop("info")
+    info["note"] = (
+        "untrained weights (seeded initialisation of the config's model): the "
+        "timings hold, the actions are meaningless"
+    )
+    return {"checkpoint": out, "info": info}
