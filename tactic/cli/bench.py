@@ -181,7 +181,8 @@ def _controller(p: VerbParser, args) -> dict:
     run = {"task": args.task, "untrained": args.untrained, **kw}
     try:
         with checkpoint_dir(args.checkpoints):
-            res = {"two_fidelity": bench_controller(args.controller, args.steps, **run)}
+            # "run": the controller as shipped (TACTIC: two-fidelity); "all_full": no draft
+            res = {"run": bench_controller(args.controller, args.steps, **run)}
             if args.all_full:
                 full = dataclasses.replace(HybridConfig(), two_fidelity=False)
                 res["all_full"] = bench_controller(args.controller, args.steps, hybrid=full, **run)

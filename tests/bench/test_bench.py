@@ -104,7 +104,7 @@ def test_bench_cli_controller_takes_the_checkpoint_options(capsys, tmp_path):
     assert main(["bench", "controller", "--controller", "tactic-k", "--steps", "2"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["benchmark"] == "controller"
-    assert res["results"]["two_fidelity"]["controller"] == "tactic-k"
+    assert res["results"]["run"]["controller"] == "tactic-k"
 
 
 def test_timed_adds_up_and_names_a_profiler_range_only_when_profiling():
