@@ -68,7 +68,10 @@ def load_rows(
     and ``only`` filter them."""
     rows: dict[str, list[dict]] = {}
     where: dict[str, Path] = {}
-    for folder in [run] if isinstance(run, Path) else run:
+    folders = [run] if isinstance(run, Path) else list(run)
+    if len({f.resolve() for f in folders}) < len(folders):
+        raise ValueError(f"a run folder is named twice in {[str(f) for f in folders]}")
+    for folder in folders:
         for f in sorted((folder / "episodes").glob("*/*.json")):
             name = f.parent.name
             if only is not None and name not in only:
@@ -78,7 +81,9 @@ def load_rows(
             r = json.loads(f.read_text())
             if seeds is None or seeds[0] <= r["seed"] <= seeds[1]:
                 rows.setdefault(name, []).append(r)
-    return rows
+    # in seed order, as `tactic eval` summarises them (the bootstrap intervals depend on the
+    # order: file-name order, 10 before 2, gave other intervals than results.json's)
+    return {k: sorted(v, key=lambda r: r["seed"]) for k, v in rows.items()}
 
 
 def paired_difference(a: list[dict], b: list[dict], key: str, n_boot: int = 4000, seed: int = 0):
@@ -203,7 +208,9 @@ def figure(run: Path | list[Path], out: Path, seeds: tuple[int, int] | None = No
         a.set_xticks(x, order, rotation=40, ha="right", fontsize=8)
         a.set_ylabel(label)
     n = max(s["episodes"] for s in summ) if summ else 0
-    name = run.name if isinstance(run, Path) else ", ".join(sorted({r.parent.name for r in run}))
+    runs = [run] if isinstance(run, Path) else list(run)
+    # one folder: its name; several (one per variant): the folder(s) holding them
+    name = runs[0].name if len(runs) == 1 else ", ".join(sorted({r.parent.name for r in runs}))
     fig.suptitle(f"{name}: {n} seeds per variant, 95% bootstrap intervals")
     return save_figure(fig, out)
 

@@ -45,3 +45,36 @@ def test_rows_of_several_run_folders_and_paired_fv_all(tmp_path):
     _write(b, "tactic", 5, True, fv=0, fv_all=0)
     with pytest.raises(ValueError, match="variant tactic is in both"):
         mod.load_rows([a, b])
+
+
+def test_rows_are_in_seed_order_so_intervals_match_the_runs_summary(tmp_path):
+    from tactic.eval.metrics import summarize
+
+    mod = _module()
+    # a kept record whose bootstrap intervals differ in file-name order (10 before 2)
+    run = ROOT / "results" / "maze_v2" / "tactic"
+    rows = mod.load_rows(run)["tactic"]
+    assert [r["seed"] for r in rows] == list(range(30))
+    want = json.loads((run / "results.json").read_text())["controllers"]["tactic"]
+    got = summarize(rows)
+    assert got["sr_ci95"] == pytest.approx(want["sr_ci95"])  # [66.7, 93.3], not [63.3, 93.3]
+    assert got["fv_ci95"] == pytest.approx(want["fv_ci95"])
+    # the same folder twice would count every episode twice: refused
+    with pytest.raises(ValueError, match="named twice"):
+        mod.load_rows([run, run.parent / "." / "tactic"])
+
+
+def test_figure_title_names_the_one_run_folder(tmp_path, monkeypatch):
+    mod = _module()
+    run = tmp_path / "suite30"
+    for seed in range(2):
+        _write(run, "tactic", seed, True, fv=1, fv_all=1)
+    titles = []
+    import matplotlib.figure
+
+    orig = matplotlib.figure.Figure.suptitle
+    monkeypatch.setattr(matplotlib.figure.Figure, "suptitle",
+                        lambda self, t, **kw: titles.append(t) or orig(self, t, **kw))  # fmt: skip
+    mod.figure([run], tmp_path / "a.png")
+    mod.figure([run, tmp_path / "other"], tmp_path / "b.png")
+    assert titles[0].startswith("suite30:") and titles[1].startswith(f"{tmp_path.name}:")
