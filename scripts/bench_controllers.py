@@ -28,6 +28,8 @@ DEFAULT = ["tactic", "tactic-k", "diffusion-policy", "tdmpc2", "tdmpc2-cpu", "dr
 
 
 def main() -> None:
+    from tactic.cli.options import positive_int
+
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", default="maze")
     p.add_argument("--controllers", nargs="+", default=DEFAULT)
@@ -37,8 +39,10 @@ def main() -> None:
         default=None,
         help="controllers timed untrained (default: tdmpc2, tdmpc2-cpu, dreamerv3)",
     )
-    p.add_argument("--rounds", type=int, default=5)
-    p.add_argument("--block", type=int, default=8, help="control steps per controller per turn")
+    p.add_argument("--rounds", type=positive_int, default=5)
+    p.add_argument(
+        "--block", type=positive_int, default=8, help="control steps per controller per turn"
+    )
     p.add_argument("--reference", default="tactic", help="the ratios' denominator")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoints", default=None, help="as tactic bench controller's")

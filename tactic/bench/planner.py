@@ -481,7 +481,13 @@ class ControllerBench:
         self.env.close()
 
     def result(self) -> dict:
-        """The figures of the steps run so far (see :func:`bench_controller`)."""
+        """The figures of the steps run so far (see :func:`bench_controller`).
+
+        Raises:
+            ValueError: no step has run yet.
+        """
+        if self.steps == 0:
+            raise ValueError(f"{self.name}: no control step timed yet (run(steps) first)")
         parts = self.parts
         res = {"controller": self.name, "task": self.task, "steps": self.steps,
                "untrained": self.weights is not None}  # fmt: skip

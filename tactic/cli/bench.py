@@ -178,6 +178,13 @@ def _controller(p: VerbParser, args) -> dict:
     from tactic.planners.hybrid import HybridConfig
 
     kw = _controller_checkpoints(p, args)
+    if args.all_full:  # a check before the first run, not a traceback after it
+        from tactic.planners.controller import CONTROLLERS
+
+        accepted = CONTROLLERS.entry(args.controller).accepted()
+        if accepted is not None and "hybrid" not in accepted:
+            p.error(f"--all-full times TACTIC's full model; {args.controller} has no two-fidelity "
+                    "planner (no hybrid option)")  # fmt: skip
     run = {"task": args.task, "untrained": args.untrained, **kw}
     try:
         with checkpoint_dir(args.checkpoints):

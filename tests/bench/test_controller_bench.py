@@ -168,3 +168,28 @@ def test_interleaved_benches_continue_their_own_episodes():
     assert (ra["steps"], rb["steps"]) == (4, 6) and len(a.parts["call_ms"]) == 4
     _check_generic(ra, 4)
     _check_generic(rb, 6)
+    # each continues its own episode: the states equal those of uninterrupted runs
+    from tactic import keys
+
+    for bench, n in ((a, 4), (b, 6)):
+        solo = ControllerBench(bench.name, task="maze")
+        try:
+            solo.run(n)
+        finally:
+            solo.close()
+        assert torch.equal(bench.td.get(keys.Q), solo.td.get(keys.Q)), bench.name
+    # not vacuous: the two controllers took the arm to different states
+    assert not torch.equal(a.td.get(keys.Q), b.td.get(keys.Q))
+    fresh = ControllerBench("joint-p", task="maze")
+    fresh.close()
+    with pytest.raises(ValueError, match="no control step timed yet"):
+        fresh.result()
+
+
+def test_all_full_is_refused_up_front_for_a_controller_without_two_fidelity(capsys):
+    from tactic.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "controller", "--controller", "joint-p", "--task", "maze", "--steps",
+              "1", "--all-full"])  # fmt: skip
+    assert e.value.code == 2 and "no two-fidelity planner" in capsys.readouterr().err
