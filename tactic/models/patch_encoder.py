@@ -117,8 +117,8 @@ def load_hf_model(
         model_cls, config_cls: e.g. ``transformers.Dinov2Model`` and ``Dinov2Config``.
         path: a folder in Hugging Face format (``config.json`` + ``model.safetensors``),
             loaded with ``local_files_only`` (nothing is downloaded); a folder without
-            ``config.json`` is an error unless ``config`` is given.
-        config: the configuration as a dict, used when ``path`` gives none; the model is then
+            ``config.json`` is an error, even with ``config`` given (no silent random weights).
+        config: the configuration as a dict, used when ``path`` is None; the model is then
             initialised at random with ``seed`` (the global torch RNG is left untouched).
         name: the model's name in error messages. help_text: where to get the weights.
         drop: configuration entries that are bookkeeping, not architecture inputs.
@@ -132,13 +132,13 @@ def load_hf_model(
 
         hf_logging.disable_progress_bar()
         return model_cls.from_pretrained(str(p), local_files_only=True).float()
+    if p is not None:  # a named folder must hold the weights: never fall back to random ones
+        raise FileNotFoundError(f"no {name} checkpoint at {p} (config.json missing). {help_text}")
     if config is not None:
         cfg = {k: v for k, v in config.items() if k not in drop}
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             return model_cls(config_cls(**cfg)).float()
-    if p is not None:
-        raise FileNotFoundError(f"no {name} checkpoint at {p} (config.json missing). {help_text}")
     raise ValueError(f"the {name} encoder needs a weights folder (path) or a config. {help_text}")
 
 

@@ -159,5 +159,10 @@ class VJEPA2Encoder(FrozenPatchEncoder):
 
     def tokens(self, frames: Tensor) -> Tensor:
         """Normalised frames (N, 3, crop, crop) -> tokens (N, P, d): each frame a one-frame
-        clip, which the tubelet embedding repeats to its tubelet size."""
+        clip, which the tubelet embedding repeats to its tubelet size (so ``forward`` takes
+        frames, not clips)."""
+        if frames.dim() != 4:
+            raise ValueError(f"expected frames (N, 3, crop, crop), got {tuple(frames.shape)}; "
+                             "a clip (B, T, 3, crop, crop) is encoded frame by frame: "
+                             "pass clip.flatten(0, 1)")  # fmt: skip
         return self.encoder(pixel_values_videos=frames_to_video(frames)).last_hidden_state

@@ -75,6 +75,18 @@ def test_missing_folder_says_what_to_download(tmp_path):
         VJEPA2Encoder(tmp_path / "nowhere")
     with pytest.raises(ValueError, match="weights folder"):
         VJEPA2Encoder()
+    # a named folder without weights is an error even beside a config: no silent random init
+    from tactic.models.dino import DinoEncoder
+
+    for cls in (VJEPA2Encoder, DinoEncoder):
+        with pytest.raises(FileNotFoundError, match="config.json missing"):
+            cls(tmp_path / "nowhere", config=dict(cls.TINY))
+
+
+def test_forward_takes_frames_not_clips(tiny_folder):
+    enc = VJEPA2Encoder(tiny_folder)
+    with pytest.raises(ValueError, match=r"clip.flatten\(0, 1\)"):
+        enc(torch.zeros(2, 1, 3, 32, 32))
 
 
 def _pil_resize(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
