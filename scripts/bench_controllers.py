@@ -54,6 +54,8 @@ def main() -> None:
     from tactic.cli.options import checkpoint_dir
 
     untrained = set(UNTRAINED) if args.untrained is None else set(args.untrained)
+    if args.untrained is not None and (stray := sorted(untrained - set(args.controllers))):
+        p.error(f"--untrained names controllers not in --controllers: {', '.join(stray)}")
     with checkpoint_dir(args.checkpoints):
         benches = {
             name: ControllerBench(name, args.seed, args.task, untrained=name in untrained)

@@ -197,7 +197,7 @@ def _controller(p: VerbParser, args) -> dict:
         takes = controller_checkpoints(args.controller, dict.fromkeys(CHECKPOINT_OPTIONS, ""))
         flags = " / ".join(CHECKPOINT_OPTIONS[k][0] + " FILE" for k in takes)
         hint = f"pass {flags} or --checkpoints DIR" if flags else "pass --checkpoints DIR"
-        if args.controller in UNTRAINED:
+        if args.controller in UNTRAINED and not args.untrained:
             hint += ", or --untrained to time its config's architecture untrained"
         p.error(f"{args.controller}: {e} ({hint})")
     except ValueError as e:  # --untrained with the checkpoint it replaces, or no such build
