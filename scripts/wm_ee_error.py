@@ -1,8 +1,8 @@
 """How far off is the end effector a latent-only planner sees? On held-out episodes, the world
 model's joint decoder applied to (a) the encoded latents z_t and (b) the open-loop rollout
 z_hat_{t+k} (k = 1..H, the recorded actions, as the planner rolls out), through the robot's
-FK, against the recorded joints' end-effector position. TACTIC-L scores candidates only from
-such decoded joints, so these errors bound how close to the goal it can tell it is.
+FK, against the recorded joints' end-effector position: how precisely the latent locates the
+end effector, which TACTIC-L (no kinematic rollout, no end-effector term) has to rely on.
 
     OMP_NUM_THREADS=1 python scripts/wm_ee_error.py checkpoints/maze/world_model_cpu.ckpt data/maze
 
