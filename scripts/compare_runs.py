@@ -3,7 +3,7 @@
     python scripts/compare_runs.py RUN_A CONTROLLER_A RUN_B CONTROLLER_B
 
 Prints, over the seeds both finished: each side's SR / TTC / FV / FV-all, and A - B with a
-paired bootstrap 95 % interval (scripts/suite_tables.py's ``paired_difference``).
+paired bootstrap 95 % interval (``tactic.eval.metrics.paired_difference``).
 """
 
 import csv
@@ -13,8 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from suite_tables import paired_difference  # noqa: E402
+from tactic.eval.metrics import paired_difference
 
 
 def rows(run: Path, controller: str) -> list[dict]:

@@ -22,43 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from tactic.eval.metrics import summarize
+from tactic.eval.metrics import paired_line, summarize
 
-# The paper's simulation tables (3D Maze; SR %, TTC s, FV steps, jerk); None = not reported
-PAPER = {
-    "representation": {
-        "tactic-notacnomask": dict(sr=63.5, ttc="20.3 ± 4.7", fv="84.4 ± 53.9"),
-        "tactic-notac": dict(sr=72.1, ttc="23.8 ± 8.5", fv="55.1 ± 56.7"),
-        "tactic": dict(sr=87.2, ttc="22.4 ± 8.1", fv="39.0 ± 55.9"),
-    },
-    "sampling": {
-        "tactic-nocasa": dict(fv="111.9 ± 71.2", jerk="5.87 ± 2.98"),
-        "tactic": dict(fv="39.0 ± 55.9", jerk="2.83 ± 3.23"),
-    },
-    "rollouts": {
-        "tactic-l": dict(sr=64.1, ttc="47.9 ± 13.4", fv="108.3 ± 41.4"),
-        "tactic-k": dict(sr=43.6, ttc="71.8 ± 4.3", fv="79.9 ± 38.2"),
-        "tactic": dict(sr=87.2, ttc="22.4 ± 8.1", fv="39.0 ± 55.9"),
-    },
-    "qp": {
-        "tactic-noqp": dict(fv="84.3 ± 39.8"),
-        "tactic": dict(fv="50.0 ± 20.1"),
-    },
-    "value": {
-        "tactic-novalue": dict(sr=20.0),  # 2/10
-        "tactic": dict(sr=60.0),  # 6/10
-    },
-    "dynamic": {"tactic-k@maze-dynamic": {}, "tactic@maze-dynamic": {}},
-}
 
-TITLES = {
-    "representation": "Contact-centric representation (paper Tab. modality ablation)",
-    "sampling": "Contact-aware sampling (paper Tab. contact-aware results)",
-    "rollouts": "Latent / kinematic / hybrid rollouts (paper Tab. hybrid)",
-    "qp": "Safety QP (paper appendix Tab. QP ablation; its FV is from multi-contact trials)",
-    "value": "Terminal value function (paper appendix: SR over 10 trials)",
-    "dynamic": "Dynamic Maze (moving poles; the paper reports no simulated table for it)",
-}
+def suite_tables(suite: str = "maze-ablations", base_task: str = "maze"):
+    """(table, its row labels) of a registered suite: the paper's numbers travel with the
+    suite's tables (:mod:`tactic.eval.suites`)."""
+    from tactic.eval.suites import SUITES, run_label, table_task
+
+    out = []
+    for t in SUITES.make(suite):
+        task = table_task(t, base_task)
+        out.append((t, [run_label(c, task, base_task) for c in t.controllers]))
+    return out
 
 
 def load_rows(
@@ -86,18 +62,6 @@ def load_rows(
     return {k: sorted(v, key=lambda r: r["seed"]) for k, v in rows.items()}
 
 
-def paired_difference(a: list[dict], b: list[dict], key: str, n_boot: int = 4000, seed: int = 0):
-    """Mean of ``a - b`` over the seeds both ran, with a paired bootstrap 95% interval."""
-    rb = {r["seed"]: float(r[key]) for r in b}
-    d = np.array([float(r[key]) - rb[r["seed"]] for r in a if r["seed"] in rb])
-    if d.size == 0:
-        return float("nan"), float("nan"), float("nan"), 0
-    rng = np.random.default_rng(seed)
-    boots = d[rng.integers(0, d.size, (n_boot, d.size))].mean(1)
-    lo, hi = np.quantile(boots, [0.025, 0.975])
-    return float(d.mean()), float(lo), float(hi), int(d.size)
-
-
 def _fmt(m: float, s: float, nd: int = 1) -> str:
     return "-" if m != m else f"{m:.{nd}f} ± {s:.{nd}f}"
 
@@ -107,16 +71,20 @@ def tables(
     episodes: int | None = None,
     seeds: tuple[int, int] | None = None,
     only: list[str] | None = None,
+    suite: str = "maze-ablations",
 ) -> str:
     rows = load_rows(run, seeds, only)
     summary = {k: summarize(v) for k, v in rows.items()}
     out = []
-    for key, paper in PAPER.items():
+    for table, labels in suite_tables(suite):
+        named = zip(labels, table.controllers, strict=True)
+        paper = {lab: table.paper.get(c, {}) for lab, c in named}
         if only is not None:
             paper = {k: v for k, v in paper.items() if k in only}
             if len(paper) < 2:
                 continue
-        out += [f"### {TITLES[key]}", ""]
+        note = f" ({table.paper_note})" if table.paper_note else ""
+        out += [f"### {table.title}{note}", ""]
         out += [
             "| variant | episodes | SR % [95% CI] | TTC (s) | FV (steps) [95% CI of mean] "
             "| jerk (rad/s^3) | paper SR / TTC / FV / jerk |",
@@ -136,23 +104,13 @@ def tables(
                 f"[{flo:.1f}, {fhi:.1f}] | {_fmt(s['jerk_mean'], s['jerk_std'])} | {ref} |"
             )
         out.append("")
-        others = [n for n in paper if n != "tactic" and n in rows]
-        if "tactic" in rows and others and key != "dynamic":
-            out.append("Paired by seed against `tactic` (variant minus tactic, 95% bootstrap):")
+        # paired against the table's last row (the method) on the base task only
+        base = labels[-1]
+        others = [n for n in paper if n != base and n in rows]
+        if base in rows and others and "@" not in base:
+            out.append(f"Paired by seed against `{base}` (variant minus {base}, 95% bootstrap):")
             out.append("")
-            for name in others:
-                sr = paired_difference(rows[name], rows["tactic"], "success")
-                fv = paired_difference(rows[name], rows["tactic"], "fv")
-                jk = paired_difference(rows[name], rows["tactic"], "jerk")
-                fva = ""
-                if all("fv_all" in r for r in rows[name] + rows["tactic"]):
-                    a = paired_difference(rows[name], rows["tactic"], "fv_all")
-                    fva = f", FV-all {a[0]:+.1f} [{a[1]:+.1f}, {a[2]:+.1f}]"
-                out.append(
-                    f"- {name}: SR {100 * sr[0]:+.1f} points [{100 * sr[1]:+.1f}, "
-                    f"{100 * sr[2]:+.1f}], FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}]{fva}, "
-                    f"jerk {jk[0]:+.1f} [{jk[1]:+.1f}, {jk[2]:+.1f}] over {sr[3]} seeds"
-                )
+            out += [paired_line(name, rows[name], rows[base]) for name in others]
             out.append("")
     out += [
         "### Cost of the run",
@@ -169,20 +127,26 @@ def tables(
             )
     if episodes and only is None:
         short = {k: episodes - len(v) for k, v in rows.items() if len(v) < episodes}
-        missing = [k for p in PAPER.values() for k in p if k not in rows]
+        expected = dict.fromkeys(lab for _, labels in suite_tables(suite) for lab in labels)
+        missing = [k for k in expected if k not in rows]
         if short or missing:
             out += [
                 "",
                 "Missing: "
                 + ", ".join(
                     [f"{k} ({n} episodes)" for k, n in short.items()]
-                    + [f"{k} (all)" for k in dict.fromkeys(missing)]
+                    + [f"{k} (all)" for k in missing]
                 ),
             ]
     return "\n".join(out) + "\n"
 
 
-def figure(run: Path | list[Path], out: Path, seeds: tuple[int, int] | None = None) -> Path:
+def figure(
+    run: Path | list[Path],
+    out: Path,
+    seeds: tuple[int, int] | None = None,
+    suite: str = "maze-ablations",
+) -> Path:
     """Bar chart: SR (bootstrap 95% interval) and mean FV (95% interval) per variant."""
     import matplotlib
 
@@ -192,7 +156,8 @@ def figure(run: Path | list[Path], out: Path, seeds: tuple[int, int] | None = No
     from tactic.viz import save_figure
 
     rows = load_rows(run, seeds)
-    order = [n for n in dict.fromkeys(k for p in PAPER.values() for k in p) if n in rows]
+    labels = (lab for _, labs in suite_tables(suite) for lab in labs)
+    order = [n for n in dict.fromkeys(labels) if n in rows]
     summ = [summarize(rows[n]) for n in order]
     x = np.arange(len(order))
     fig, ax = plt.subplots(1, 2, figsize=(12, 4))
@@ -223,11 +188,12 @@ def main() -> None:
     p.add_argument("--figure", type=Path, default=None, help="also write a bar chart (png)")
     p.add_argument("--seeds", type=int, nargs=2, default=None, help="first and last seed to use")
     p.add_argument("--only", nargs="+", default=None, help="these variants only")
+    p.add_argument("--suite", default="maze-ablations", help="the registered suite's tables")
     a = p.parse_args()
     seeds = tuple(a.seeds) if a.seeds else None
-    text = tables(a.run, a.episodes, seeds, a.only)
+    text = tables(a.run, a.episodes, seeds, a.only, a.suite)
     if a.figure:
-        figure(a.run, a.figure, seeds)
+        figure(a.run, a.figure, seeds, a.suite)
     if a.out:
         a.out.write_text(text)
     print(text)

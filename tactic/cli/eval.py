@@ -267,7 +267,7 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
         from tactic.eval.files import write_text_atomic
         from tactic.eval.suites import suite_report
 
-        report = suite_report(args.suite, summary, missing, argv, base_task=args.task)
+        report = suite_report(args.suite, summary, missing, argv, base_task=args.task, rows=rows)
         write_text_atomic(out / "report.md", report)
         print(f"\nsuite report: {out / 'report.md'}")
     return 0 if interrupted is None else interrupted.exit_code
@@ -305,4 +305,3 @@ def _rerun_episodes(runs, missing, seeds, path: Path, max_steps, ckpts, override
         if logger is not None:
             logger.close()
             log.info("wrote %s (open it with: rerun %s)", path, path)
-

@@ -266,6 +266,45 @@ def bootstrap_ci(x, stat=np.mean, n_boot: int = 2000, alpha: float = 0.05, seed:
     return float(np.quantile(boots, alpha / 2)), float(np.quantile(boots, 1 - alpha / 2))
 
 
+def paired_difference(a: list[dict], b: list[dict], key: str, n_boot: int = 4000, seed: int = 0):
+    """Mean of ``a[key] - b[key]`` over the seeds both ran, with a paired bootstrap 95% interval.
+
+    ``a`` and ``b`` are episode records (``seed`` and ``key`` each); a seed only one of them
+    ran is left out. Returns ``(mean, low, high, n_seeds)`` (NaNs and 0 without common seeds).
+
+    Examples:
+        >>> a = [dict(seed=s, success=1.0) for s in range(4)]
+        >>> b = [dict(seed=s, success=float(s < 2)) for s in range(3)]
+        >>> paired_difference(a, b, "success")[::3]
+        (0.3333333333333333, 3)
+    """
+    rb = {r["seed"]: float(r[key]) for r in b}
+    d = np.array([float(r[key]) - rb[r["seed"]] for r in a if r["seed"] in rb])
+    if d.size == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    rng = np.random.default_rng(seed)
+    boots = d[rng.integers(0, d.size, (n_boot, d.size))].mean(1)
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    return float(d.mean()), float(lo), float(hi), int(d.size)
+
+
+def paired_line(name: str, a: list[dict], b: list[dict]) -> str:
+    """One markdown bullet: ``a - b`` paired by seed for SR (points), FV, FV-all (when every
+    record has it) and jerk, each with its 95% bootstrap interval."""
+    sr = paired_difference(a, b, "success")
+    fv = paired_difference(a, b, "fv")
+    jk = paired_difference(a, b, "jerk")
+    fva = ""
+    if all("fv_all" in r for r in a + b):
+        x = paired_difference(a, b, "fv_all")
+        fva = f", FV-all {x[0]:+.1f} [{x[1]:+.1f}, {x[2]:+.1f}]"
+    return (
+        f"- {name}: SR {100 * sr[0]:+.1f} points [{100 * sr[1]:+.1f}, {100 * sr[2]:+.1f}], "
+        f"FV {fv[0]:+.1f} [{fv[1]:+.1f}, {fv[2]:+.1f}]{fva}, "
+        f"jerk {jk[0]:+.1f} [{jk[1]:+.1f}, {jk[2]:+.1f}] over {sr[3]} seeds"
+    )
+
+
 def summarize(episodes: list[dict]) -> dict:
     """Aggregate per-episode records into the paper's table entries."""
     succ = [e for e in episodes if e["success"]]

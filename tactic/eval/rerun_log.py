@@ -41,9 +41,7 @@ def _rerun():
     try:
         import rerun as rr
     except ImportError as e:  # also: its pyarrow needs another numpy
-        raise ImportError(
-            f"rerun logging needs rerun-sdk ({e}); pip install 'tactic[viz]'"
-        ) from e
+        raise ImportError(f"rerun logging needs rerun-sdk ({e}); pip install 'tactic[viz]'") from e
     return rr
 
 
@@ -103,9 +101,7 @@ class RerunLogger:
         return on_step
 
     @torch.no_grad()
-    def log_step(
-        self, prefix: str, step: int, td: TensorDictBase, controller: Any = None
-    ) -> None:
+    def log_step(self, prefix: str, step: int, td: TensorDictBase, controller: Any = None) -> None:
         """Log observation ``o_t`` with its executed action ``a_t`` (``td``) at ``step``.
 
         Args:
@@ -172,10 +168,12 @@ class RerunLogger:
             seq = q1 + torch.cumsum(u.detach().to(q), 0) * self.dt  # (H, n) rad
             ee, _ = self.robot.ee_pose(torch.cat([q1[None], seq]))  # (H + 1, 3) m
             paths[name] = ee.cpu().numpy()
-        self.rec.log(f"{p}/plan/best_ee", self.rr.LineStrips3D([paths["best_ee"]],
-                                                               colors=[[250, 160, 20]]))
-        self.rec.log(f"{p}/plan/mean_ee", self.rr.LineStrips3D([paths["mean_ee"]],
-                                                               colors=[[120, 120, 120]]))
+        self.rec.log(
+            f"{p}/plan/best_ee", self.rr.LineStrips3D([paths["best_ee"]], colors=[[250, 160, 20]])
+        )
+        self.rec.log(
+            f"{p}/plan/mean_ee", self.rr.LineStrips3D([paths["mean_ee"]], colors=[[120, 120, 120]])
+        )
 
     def close(self) -> None:
         """Flush everything to the file."""

@@ -15,7 +15,7 @@ Examples:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from tactic.registry import Registry
@@ -27,11 +27,18 @@ class SuiteTable:
 
     ``task`` None means the run's ``--task``; ``"{base}"`` in it is replaced by that task
     (``"{base}-dynamic"``: the dynamic variant of whichever Maze the run uses).
+
+    ``paper`` holds the numbers the paper reports for this table, per controller (keys
+    ``sr``, ``ttc``, ``fv``, ``jerk``; strings as printed there), ``paper_note`` where they
+    come from. The report pairs every controller by seed against the table's last one (the
+    method, by convention).
     """
 
     title: str
     controllers: tuple[str, ...]
     task: str | None = None
+    paper: dict[str, dict[str, str]] = field(default_factory=dict)
+    paper_note: str = ""
 
 
 class Run(NamedTuple):
@@ -45,6 +52,10 @@ class Run(NamedTuple):
 SUITES: Registry[list[SuiteTable]] = Registry("suite")
 
 
+# the paper's Maze row of TACTIC, shared by its simulation tables
+_TACTIC_MAZE = dict(sr="87.2", ttc="22.4 ± 8.1", fv="39.0 ± 55.9")
+
+
 @SUITES.register("maze-ablations", description="the paper's simulation study: six ablation tables")
 def maze_ablations() -> list[SuiteTable]:
     """The paper's simulation tables (3D Maze) and the dynamic Maze."""
@@ -52,23 +63,98 @@ def maze_ablations() -> list[SuiteTable]:
         SuiteTable(
             "Contact-centric representation (paper: NoTacNoMask / NoTac / TACTIC)",
             ("tactic-notacnomask", "tactic-notac", "tactic"),
+            paper={
+                "tactic-notacnomask": dict(sr="63.5", ttc="20.3 ± 4.7", fv="84.4 ± 53.9"),
+                "tactic-notac": dict(sr="72.1", ttc="23.8 ± 8.5", fv="55.1 ± 56.7"),
+                "tactic": _TACTIC_MAZE,
+            },
+            paper_note="paper Tab. modality ablation",
         ),
-        SuiteTable("Contact-aware sampling (paper: NoCaSa / TACTIC)", ("tactic-nocasa", "tactic")),
+        SuiteTable(
+            "Contact-aware sampling (paper: NoCaSa / TACTIC)",
+            ("tactic-nocasa", "tactic"),
+            paper={
+                "tactic-nocasa": dict(fv="111.9 ± 71.2", jerk="5.87 ± 2.98"),
+                "tactic": dict(fv="39.0 ± 55.9", jerk="2.83 ± 3.23"),
+            },
+            paper_note="paper Tab. contact-aware results",
+        ),
         SuiteTable(
             "Latent / kinematic / hybrid rollouts (paper: TACTIC-L / TACTIC-K / TACTIC)",
             ("tactic-l", "tactic-k", "tactic"),
+            paper={
+                "tactic-l": dict(sr="64.1", ttc="47.9 ± 13.4", fv="108.3 ± 41.4"),
+                "tactic-k": dict(sr="43.6", ttc="71.8 ± 4.3", fv="79.9 ± 38.2"),
+                "tactic": _TACTIC_MAZE,
+            },
+            paper_note="paper Tab. hybrid",
         ),
         SuiteTable(
-            "Safety QP (paper: contact-aware vs contact-aware + QP)", ("tactic-noqp", "tactic")
+            "Safety QP (paper: contact-aware vs contact-aware + QP)",
+            ("tactic-noqp", "tactic"),
+            paper={"tactic-noqp": dict(fv="84.3 ± 39.8"), "tactic": dict(fv="50.0 ± 20.1")},
+            paper_note="paper appendix Tab. QP ablation; its FV is from multi-contact trials",
         ),
         SuiteTable(
             "Terminal value (paper: without / with the value function)",
             ("tactic-novalue", "tactic"),
+            paper={"tactic-novalue": dict(sr="20.0"), "tactic": dict(sr="60.0")},
+            paper_note="paper appendix: SR over 10 trials (2/10 and 6/10)",
         ),
         SuiteTable(
             "Dynamic Maze (moving poles): TACTIC-K / TACTIC",
             ("tactic-k", "tactic"),
             "{base}-dynamic",
+            paper_note="the paper reports no simulated table for the dynamic Maze",
+        ),
+    ]
+
+
+@SUITES.register(
+    "maze-baselines", description="the paper's model-based baselines and Diffusion Policy vs TACTIC"
+)
+def maze_baselines() -> list[SuiteTable]:
+    """The paper's comparison with alternate model-based methods (offline TD-MPC2 and
+    DreamerV3, Tab. sim_baselines) and the imitation baseline (Diffusion Policy, which the
+    paper compares on hardware only), on the Maze."""
+    return [
+        SuiteTable(
+            "Model-based baselines (paper: TD-MPC2 / DreamerV3 / TACTIC)",
+            ("tdmpc2", "dreamerv3", "tactic"),
+            paper={
+                "tdmpc2": dict(sr="65.1", fv="93.9 ± 34.0"),
+                "dreamerv3": dict(sr="75.9", fv="82.4 ± 28.7"),
+                "tactic": dict(sr="87.2", fv="39.0 ± 55.9"),
+            },
+            paper_note="paper Tab. sim_baselines, Maze columns",
+        ),
+        SuiteTable(
+            "Imitation baseline (paper: Diffusion Policy / TACTIC, real Maze)",
+            ("diffusion-policy", "tactic"),
+            paper={
+                "diffusion-policy": dict(sr="40 (2/5)", ttc="300 ± 45.2", fv="0.0 ± 0.0"),
+                "tactic": dict(sr="60 (3/5)", ttc="71.4 ± 10.4", fv="70.3 ± 29.4"),
+            },
+            paper_note="paper Tab. real_results, hardware Maze over 5 trials (no simulated DP "
+            "table in the paper)",
+        ),
+    ]
+
+
+@SUITES.register("bed-bathing-baselines", description="offline DreamerV3 vs TACTIC on Bed Bathing")
+def bed_bathing_baselines() -> list[SuiteTable]:
+    """The Bed Bathing columns of the paper's comparison with alternate model-based methods
+    (TD-MPC2 is not reported there)."""
+    return [
+        SuiteTable(
+            "Model-based baseline on Bed Bathing (paper: DreamerV3 / TACTIC)",
+            ("dreamerv3", "tactic"),
+            "bed-bathing",
+            paper={
+                "dreamerv3": dict(sr="51.6", fv="63.8 ± 17.4"),
+                "tactic": dict(sr="79.5", fv="22.6 ± 45.2"),
+            },
+            paper_note="paper Tab. sim_baselines, Bed Bathing columns",
         ),
     ]
 
@@ -102,8 +188,11 @@ def suite_report(
     missing: dict[str, str],
     argv: list[str] | None,
     base_task: str = "maze",
+    rows: dict[str, list[dict]] | None = None,
 ) -> str:
-    """``report.md`` of a suite run: a markdown table per paper table and the cost of the run.
+    """``report.md`` of a suite run: per paper table ours, the paper's numbers beside them
+    and, given the episode ``rows``, every controller paired by seed against the table's
+    last one; then the cost of the run.
 
     Args:
         suite: registered suite name.
@@ -111,7 +200,9 @@ def suite_report(
         missing: label -> why it did not run (a checkpoint not found).
         argv: the command's arguments (quoted in the report).
         base_task: the run's ``--task``.
+        rows: label -> its episode records (for the paired differences).
     """
+    from tactic.eval.metrics import paired_line
     from tactic.eval.report import link_share_table, markdown_table
 
     lines = [f"# {suite}", "", "Command: `tactic eval " + " ".join(argv or []) + "`", ""]
@@ -131,6 +222,20 @@ def suite_report(
                     shares,
                     "",
                 ]
+        if table.paper:
+            lines += [
+                f"The paper ({table.paper_note}):" if table.paper_note else "The paper:",
+                "",
+                paper_table(table),
+                "",
+            ]
+        elif table.paper_note:
+            lines += [f"The paper: {table.paper_note}.", ""]
+        ref = labels[-1]
+        pairs = [n for n in labels[:-1] if rows and n in rows and ref in rows]
+        if pairs:
+            lines += [f"Paired by seed against `{ref}` (row minus {ref}, 95% bootstrap):", ""]
+            lines += [paired_line(n, rows[n], rows[ref]) for n in pairs] + [""]
         for n in labels:
             if n in missing:
                 lines += [f"- **{n} not run**: {missing[n]}"]
@@ -148,6 +253,22 @@ def suite_report(
         if "steps_per_s" in s:
             lines.append(f"| {n} | {s['steps_per_s']:.1f} | {s['wall_s'] / 60:.1f} |")
     return "\n".join(lines) + "\n"
+
+
+def paper_table(table: SuiteTable) -> str:
+    """The paper's numbers of one suite table as markdown (``-``: not reported).
+
+    Examples:
+        >>> t = SuiteTable("x", ("a", "b"), paper={"a": {"sr": "50"}, "b": {"fv": "1 ± 2"}})
+        >>> print(paper_table(t).splitlines()[-1])
+        | b | - | - | 1 ± 2 | - |
+    """
+    lines = ["| controller | SR (%) | TTC (s) | FV (steps) | jerk |", "|---|---|---|---|---|"]
+    for name in table.controllers:
+        p = table.paper.get(name, {})
+        cells = " | ".join(p.get(k, "-") for k in ("sr", "ttc", "fv", "jerk"))
+        lines.append(f"| {name} | {cells} |")
+    return "\n".join(lines)
 
 
 @SUITES.register(
@@ -182,7 +303,6 @@ def reach_hybrid() -> list[SuiteTable]:
             "reach",
         ),
     ]
-
 
 
 @SUITES.register(
