@@ -141,11 +141,22 @@ def maze_baselines() -> list[SuiteTable]:
     ]
 
 
-@SUITES.register("bed-bathing-baselines", description="offline DreamerV3 vs TACTIC on Bed Bathing")
-def bed_bathing_baselines() -> list[SuiteTable]:
-    """The Bed Bathing columns of the paper's comparison with alternate model-based methods
-    (TD-MPC2 is not reported there)."""
+@SUITES.register(
+    "bed-bathing", description="Bed Bathing: hybrid vs its parts, and offline DreamerV3 vs TACTIC"
+)
+def bed_bathing() -> list[SuiteTable]:
+    """The paper's second simulated task: TACTIC against its kinematic-only and latent-only
+    variants, and the Bed Bathing columns of its comparison with alternate model-based
+    methods (DreamerV3; the paper reports no TD-MPC2 there). The report adds the person's
+    table (wipe coverage, forces on the person) to each."""
     return [
+        SuiteTable(
+            "Latent / kinematic / hybrid rollouts on Bed Bathing",
+            ("tactic-l", "tactic-k", "tactic"),
+            "bed-bathing",
+            paper={"tactic": dict(sr="79.5", fv="22.6 ± 45.2")},
+            paper_note="paper Tab. sim_baselines; the paper ablates on the Maze only",
+        ),
         SuiteTable(
             "Model-based baseline on Bed Bathing (paper: DreamerV3 / TACTIC)",
             ("dreamerv3", "tactic"),
@@ -203,7 +214,7 @@ def suite_report(
         rows: label -> its episode records (for the paired differences).
     """
     from tactic.eval.metrics import paired_line
-    from tactic.eval.report import link_share_table, markdown_table
+    from tactic.eval.report import link_share_table, markdown_table, person_table
 
     lines = [f"# {suite}", "", "Command: `tactic eval " + " ".join(argv or []) + "`", ""]
     for table in SUITES.make(suite):
@@ -213,6 +224,8 @@ def suite_report(
         have = {n: summary[n] for n in labels if n in summary}
         if have:
             lines += [markdown_table(have), ""]
+            if person_table(have):  # a task with a person: the wipe and the forces on them
+                lines += [person_table(have), ""]
             shares = link_share_table(have)
             if shares:
                 lines += [

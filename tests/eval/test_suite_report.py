@@ -24,7 +24,7 @@ def test_paired_difference_uses_common_seeds_only():
 
 
 def test_baseline_suites_name_registered_controllers_and_the_papers_numbers():
-    for name in ("maze-baselines", "bed-bathing-baselines"):
+    for name in ("maze-baselines", "bed-bathing"):
         assert name in SUITES.names()
         for table in SUITES.make(name):
             assert set(table.controllers) <= set(CONTROLLERS.names())
@@ -32,8 +32,10 @@ def test_baseline_suites_name_registered_controllers_and_the_papers_numbers():
             assert set(table.paper) <= set(table.controllers)
     runs = suite_runs("maze-baselines", base_task="maze")
     assert [r.label for r in runs] == ["tdmpc2", "dreamerv3", "tactic", "diffusion-policy"]
-    (bed,) = suite_runs("bed-bathing-baselines", base_task="maze")[:1]
-    assert bed.task == "bed-bathing" and bed.label == "dreamerv3@bed-bathing"
+    bed = suite_runs("bed-bathing", base_task="bed-bathing")
+    assert [r.label for r in bed] == ["tactic-l", "tactic-k", "tactic", "dreamerv3"]
+    assert {r.task for r in bed} == {"bed-bathing"}
+    assert suite_runs("bed-bathing", base_task="maze")[0].label == "tactic-l@bed-bathing"
 
 
 def test_suite_report_prints_paper_table_and_paired_lines():
