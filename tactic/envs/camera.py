@@ -34,10 +34,19 @@ class Camera:
         camera: camera id in ``model``.
         height, width: image size, px.
         geom_class: (ngeom,) class id per geom (see :mod:`tactic.keys`).
+        skip_overdrawn: do not draw the geom groups that later identical geoms cover
+            (:func:`overdrawn_groups`; the images are the same, rendering is about twice as
+            fast for a robot with visual and collision copies of its meshes).
     """
 
     def __init__(
-        self, model: mujoco.MjModel, camera: int, height: int, width: int, geom_class: np.ndarray
+        self,
+        model: mujoco.MjModel,
+        camera: int,
+        height: int,
+        width: int,
+        geom_class: np.ndarray,
+        skip_overdrawn: bool = True,
     ) -> None:
         ensure_gl_backend()
         self.model, self.camera = model, camera
@@ -47,6 +56,11 @@ class Camera:
         self._renderer = mujoco.Renderer(model, height=height, width=width)
         _register_for_exit(self._renderer)
         self._opt = mujoco.MjvOption()  # default groups: sites of group 3/4 stay hidden
+        # geom groups drawn over entirely by later identical geoms (a robot's visual meshes
+        # under its collision copies): not drawing them leaves every pixel as it was
+        self.hidden_groups = overdrawn_groups(model, self._opt) if skip_overdrawn else []
+        for g in self.hidden_groups:
+            self._opt.geomgroup[g] = 0
 
     def extrinsic(self, data: mujoco.MjData) -> np.ndarray:
         """``T_base_cam`` (4, 4): OpenCV camera frame -> base frame."""
@@ -135,6 +149,51 @@ class Camera:
 
     def close(self) -> None:
         self._renderer.close()
+
+
+def overdrawn_groups(model: mujoco.MjModel, opt: mujoco.MjvOption) -> list[int]:
+    """Visible geom groups whose every geom is covered exactly by a later-drawn twin.
+
+    A twin is an opaque geom of a visible group on the same body with the same type, mesh,
+    size, position and orientation, and a higher id: MuJoCo draws opaque geoms in id order
+    with a ``<=`` depth test, so the later twin rasterises to the same fragments and
+    overwrites every pixel of the earlier one in colour, depth and segmentation. Robots
+    imported with a visual and a collision copy of each link mesh (robosuite's) draw their
+    meshes twice; the earlier copies' group can be skipped with no change to any image
+    (``tests/envs/test_camera.py`` checks the images are identical).
+
+    Only whole groups are reported (an :class:`mujoco.MjvOption` hides groups, not geoms),
+    and only groups holding at least one geom.
+    """
+    n = model.ngeom
+    groups = np.asarray(model.geom_group)
+    visible = np.asarray(opt.geomgroup, dtype=bool)
+    in_view = (groups >= 0) & (groups < len(visible))
+    in_view[in_view] = visible[groups[in_view]]
+    key = np.concatenate(
+        [
+            model.geom_bodyid[:, None],
+            model.geom_type[:, None],
+            model.geom_dataid[:, None],
+            model.geom_size,
+            model.geom_pos,
+            model.geom_quat,
+        ],
+        axis=1,
+    )
+    opaque = model.geom_rgba[:, 3] >= 1.0
+    covered = np.zeros(n, dtype=bool)
+    for g in range(n):
+        if not in_view[g]:
+            continue
+        later = np.nonzero(in_view[g + 1 :] & opaque[g + 1 :])[0] + g + 1
+        covered[g] = bool(np.any(np.all(key[later] == key[g], axis=1)))
+    out = []
+    for grp in np.unique(groups[in_view]):
+        members = in_view & (groups == grp)
+        if members.any() and covered[members].all():
+            out.append(int(grp))
+    return out
 
 
 _OPEN: weakref.WeakSet = weakref.WeakSet()

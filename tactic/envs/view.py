@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from tactic import keys
-from tactic.envs.camera import _register_for_exit, ensure_gl_backend
+from tactic.envs.camera import _register_for_exit, ensure_gl_backend, overdrawn_groups
 
 IDLE_RGBA = (0.35, 0.45, 0.65, 1.0)  # a pad below f_min
 LOW_RGBA = (1.0, 0.85, 0.0, 1.0)  # a pad at f_min: yellow
@@ -114,6 +114,8 @@ class ThirdPersonView:
         self._opt = mujoco.MjvOption()
         self._opt.sitegroup[3] = 1  # the taxel pads (hidden from the observation camera)
         self._opt.sitegroup[4] = 0  # the task's own goal site: the goal is drawn below
+        for grp in overdrawn_groups(model, self._opt):  # drawn over by identical geoms anyway
+            self._opt.geomgroup[grp] = 0
         self._pads = np.asarray(env.ix.taxel_sites)
         if (self._pads < 0).any():
             raise ValueError("the view draws the pads: build the env with taxel sites")
