@@ -15,9 +15,12 @@ order is:
 A task's learned models live in a subfolder named by its :class:`~tactic.envs.task.TaskSpec`
 (``checkpoints="maze"`` for the redesigned Maze; the original ``maze-v0``'s are at the top
 level). With such a ``group``, the task-specific roles (:data:`TASK_ROLES`: world models,
-draft, value) are looked up in ``<dir>/<group>/`` only, so a model trained on another task is
-never picked up by accident; the other roles (the robot's self-collision net, ...) fall back
-to the top level.
+draft, value, the learned baselines) are looked up in ``<dir>/<group>/`` only, so a model
+trained on another task is never picked up by accident; the other roles (the robot's
+self-collision net, ...) fall back to the top level. A few top-level files predate the
+subfolders and were trained on a task that has one (:data:`TOP_LEVEL_GROUP`): they are found
+for that task's group (after its subfolder) and refused, with the reason, for every other
+task, ``maze-v0`` (the top level's own task) included.
 
 Examples:
     >>> from tactic.checkpoints import checkpoint_dirs
@@ -70,8 +73,23 @@ TASK_ROLES = frozenset(
         "value_notacnomask",
         "vjepa_ac",
         "dino_wm",
+        "tdmpc2",
+        "dreamerv3",
+        "diffusion_policy",
     }
 )
+
+# top-level files of task roles trained on the data of a task whose models now live in a
+# subfolder: role -> (that group, what trained it). The top-level diffusion_policy_maze.ckpt
+# was trained on data/maze_v1_40, 40 episodes of the redesigned Maze (task `maze`, 168-pad
+# `sim` skin; checkpoints/diffusion_policy_maze.md), not on the original Maze of the top level
+TOP_LEVEL_GROUP: dict[str, tuple[str, str]] = {
+    "diffusion_policy": ("maze", "the 20 expert episodes of data/maze_v1_40 (task maze)"),
+}
+
+# how to train the baselines' checkpoints at the paper-preset data's scale (docs/baselines.md)
+BASELINE_SCRIPT = "scripts/train_baselines_v1.sh"
+BASELINE_ROLES = frozenset({"tdmpc2", "dreamerv3", "diffusion_policy"})
 
 
 def checkpoint_dirs(group: str | None = None, role: str | None = None) -> list[Path]:
@@ -81,21 +99,37 @@ def checkpoint_dirs(group: str | None = None, role: str | None = None) -> list[P
         group: a task's checkpoint subfolder (``TaskSpec.checkpoints``); each base directory's
             ``<group>/`` is searched before it, and instead of it for a ``role`` in
             :data:`TASK_ROLES` (except ``$TACTIC_CHECKPOINTS``, the user's own store, whose
-            top level is always searched).
-        role: the role looked up (only matters with ``group``).
+            top level is always searched). A role of :data:`TOP_LEVEL_GROUP` has its shipped
+            top level searched for its own group only (after the subfolder), never for
+            another group or for ``group=None``.
+        role: the role looked up.
     """
     bases = _base_dirs()
-    if group is None:
-        return bases
     env = os.environ.get(ENV_VAR)
     explicit = Path(env).expanduser() if env else None
+    legacy = TOP_LEVEL_GROUP.get(role, (None,))[0]  # the group a shipped top-level file is for
+    if group is None:
+        return [d for d in bases if legacy is None or d == explicit]
     out = []
     for d in bases:
         out.append(d / group)
         # a directory the user named is searched at its top level too (their own store)
-        if role not in TASK_ROLES or d == explicit:
+        if role not in TASK_ROLES or d == explicit or legacy == group:
             out.append(d)
     return out
+
+
+def refused_top_level(role: str, group: str | None) -> Path | None:
+    """The shipped top-level file of ``role`` that exists but was trained for another task
+    group than ``group`` (:data:`TOP_LEVEL_GROUP`), or None."""
+    if role not in TOP_LEVEL_GROUP or TOP_LEVEL_GROUP[role][0] == group:
+        return None
+    env = os.environ.get(ENV_VAR)
+    explicit = Path(env).expanduser() if env else None
+    for d in _base_dirs():
+        if d != explicit and (d / SHIPPED[role]).is_file():
+            return d / SHIPPED[role]
+    return None
 
 
 def _base_dirs() -> list[Path]:
@@ -151,8 +185,19 @@ def resolve_checkpoint(
     searched = ", ".join(str(d) for d in dirs) or "none"
     if group is not None and role in TASK_ROLES:
         searched += f" (the {group!r} subfolders: a {role} trained on this task's data)"
+    refused = refused_top_level(role, group)
+    if refused is not None:
+        legacy, what = TOP_LEVEL_GROUP[role]
+        searched += (
+            f"; {refused} is not used: it was trained on {what}, a model of checkpoint group "
+            f"{legacy!r}, not {'of the top level (maze-v0)' if group is None else repr(group)}"
+        )
+    how = (
+        f"`bash {BASELINE_SCRIPT} [DATA] [CKPT_DIR]`, docs/baselines.md"
+        if role in BASELINE_ROLES
+        else "checkpoints/*.md and configs/ give the commands: tactic fit --config ..."
+    )
     raise FileNotFoundError(
         f"{role} checkpoint {SHIPPED[role]} not found (searched: {searched}); pass its path, "
-        f"set ${ENV_VAR} (or --checkpoints DIR) to a directory holding it, or train it "
-        f"(checkpoints/*.md and configs/ give the commands: tactic fit --config ...)"
+        f"set ${ENV_VAR} (or --checkpoints DIR) to a directory holding it, or train it ({how})"
     )

@@ -530,7 +530,7 @@ class DreamerV3Controller(TensorDictModuleBase):
 
 @CONTROLLERS.register(
     "dreamerv3", description="DreamerV3 (offline, torchrl): actor on the filtered RSSM state",
-    uses_images=True,
+    uses_images=True, checkpoint_roles={"dreamerv3": ("dreamerv3",)},  # hashed into provenance
 )  # fmt: skip
 def build_dreamerv3(
     task: TaskSpec | None = None, dreamerv3: str | None = None, seed: int = 0

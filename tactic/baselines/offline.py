@@ -428,7 +428,8 @@ def dataset_layout(root: str | Path) -> ObservationLayout:
 def load_for_task(cls, path: str | Path | None, role: str, task=None):
     """Load a baseline checkpoint (``cls.load``) for ``role`` (a key of
     :data:`tactic.checkpoints.SHIPPED`, also its ``configs/maze/<role>.yaml`` and its
-    ``tactic eval --<role>`` option) and check it against the task's robot.
+    ``tactic eval --<role>`` option) and check it against the task's robot. Without a path
+    the file is looked up in the task's checkpoint subfolder (``task.checkpoints``).
 
     Raises:
         FileNotFoundError: no checkpoint (the message says where it was looked for and how to
@@ -438,14 +439,15 @@ def load_for_task(cls, path: str | Path | None, role: str, task=None):
     from tactic.checkpoints import resolve_checkpoint
     from tactic.robots import DEFAULT_ROBOT, load_robot
 
+    group = task.checkpoints if task is not None else None  # the task's model subfolder
     try:
-        path = resolve_checkpoint(path, role)
+        path = resolve_checkpoint(path, role, group=group)
     except FileNotFoundError as e:
         if path is not None:
             raise
         raise FileNotFoundError(
-            f"{e}. Train one with `tactic fit --config configs/maze/{role}.yaml "
-            f"--data.init_args.root <dataset>` and pass it (`tactic eval --{role} <ckpt>`)"
+            f"{e}. One model: `tactic fit --config configs/maze/{role}.yaml "
+            f"--data.init_args.root <dataset>`, then pass it (`tactic eval --{role} <ckpt>`)"
         ) from None
     model = cls.load(path)
     if task is not None:

@@ -416,7 +416,7 @@ class TDMPC2Controller(TensorDictModuleBase):
 
 @CONTROLLERS.register(
     "tdmpc2", description="TD-MPC2 (offline, torchrl) planning in its latent space",
-    uses_images=True,
+    uses_images=True, checkpoint_roles={"tdmpc2": ("tdmpc2",)},  # hashed into provenance
 )  # fmt: skip
 def build_tdmpc2(
     task: TaskSpec | None = None,
@@ -453,6 +453,7 @@ CPU_PLAN = {"num_samples": 128, "num_elites": 16, "num_pi_trajs": 8, "iterations
     "tdmpc2-cpu",
     description="TD-MPC2 with a CPU planning budget (128 samples, 16 elites, 2 iterations)",
     uses_images=True,
+    checkpoint_roles={"tdmpc2": ("tdmpc2",)},
 )
 def build_tdmpc2_cpu(
     task: TaskSpec | None = None, tdmpc2: str | None = None, seed: int = 0

@@ -9,7 +9,10 @@ scaled uniformly into the robot's limits). The sampler's random stream is re-see
 
 The checkpoint is found by :func:`tactic.checkpoints.resolve_checkpoint` (role
 ``diffusion_policy``): ``diffusion_policy=`` a file (``tactic eval --diffusion-policy FILE``),
-else ``$TACTIC_CHECKPOINTS`` or the checkout's ``checkpoints/``.
+else the task's checkpoint subfolder (``checkpoints/maze/`` for ``maze`` and ``maze-dynamic``)
+of ``$TACTIC_CHECKPOINTS`` or the shipped checkpoints; the shipped top-level
+``diffusion_policy_maze.ckpt`` (trained on the redesigned Maze's ``data/maze_v1_40``) is found
+for ``maze`` only after that subfolder, and refused for other tasks.
 
 Examples:
     >>> from tactic.planners.controller import CONTROLLERS
@@ -154,7 +157,8 @@ def build_diffusion_policy(
     from tactic.baselines.diffusion_policy.modeling import DiffusionPolicy
     from tactic.baselines.sanity import _robot  # imported here: sanity imports the registry
 
-    path = resolve_checkpoint(diffusion_policy, "diffusion_policy")
+    group = task.checkpoints if task is not None else None  # the task's model subfolder
+    path = resolve_checkpoint(diffusion_policy, "diffusion_policy", group=group)
     policy = DiffusionPolicy.load(path, map_location=device)
     robot = _robot(task, robot)
     if (policy.n_dof, policy.n_taxels) != (robot.n_dof, robot.n_taxels):

@@ -180,6 +180,8 @@ class DiffusionPolicyDataModule(EpisodeDataModule):
         num_workers, seed, deep_check, worker_start: as :class:`EpisodeDataModule`.
     """
 
+    DEFAULT_KINDS = ("expert",)  # kinds=None: behaviour cloning of the expert
+
     def __init__(
         self,
         root: str,
@@ -205,7 +207,7 @@ class DiffusionPolicyDataModule(EpisodeDataModule):
         self.anchor_stride = stride
         super().__init__(root, context=obs_horizon, horizon=pred_horizon - obs_horizon,
                          batch_size=batch_size, val_fraction=val_fraction,
-                         kinds=kinds or ["expert"], images=images, stride=stride,
+                         kinds=kinds or list(self.DEFAULT_KINDS), images=images, stride=stride,
                          val_stride=val_stride, num_workers=num_workers, seed=seed,
                          deep_check=deep_check, worker_start=worker_start)  # fmt: skip
 
