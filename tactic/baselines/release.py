@@ -66,6 +66,8 @@ def baseline_of(checkpoint: dict) -> Baseline:
     for b in BASELINES.values():
         if b.class_path in names or b.class_path.rsplit(".", 1)[1] in names:
             return b
+    if "pred_horizon" in hp and "down_dims" in hp:  # a policy saved outside LightningCLI
+        return BASELINES["diffusion_policy"]  # (DiffusionPolicy.load's own check)
     raise ValueError(f"not a baseline checkpoint (model {sorted(map(str, names - {None}))}; "
                      f"known: {[b.class_path for b in BASELINES.values()]})")  # fmt: skip
 
