@@ -17,8 +17,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("run_dir")
     p.add_argument("ckpt")
     p.add_argument("out")
-    p.add_argument("--command", help="the training command (default: tactic fit --config "
-                   "RUN_DIR/config.yaml)")
+    p.add_argument(
+        "--command", help="the training command (default: tactic fit --config RUN_DIR/config.yaml)"
+    )
     p.add_argument("--wall-s", type=float, help="measured wall time of the training command, s")
     p.add_argument("--budget", help="the wall-clock budget the run was given")
     a = p.parse_args(argv)

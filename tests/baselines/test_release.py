@@ -146,8 +146,12 @@ def test_card_of_a_real_tiny_diffusion_policy_run(tmp_path, monkeypatch):
 
     data = make_synthetic_dataset(tmp_path / "ds", rows=(20, 15, 30, 12), image_size=16)
     monkeypatch.chdir(tmp_path)
-    logger = json.dumps({"class_path": "lightning.pytorch.loggers.CSVLogger",
-                         "init_args": {"save_dir": "runs", "name": "diffusion_policy_v1"}})
+    logger = json.dumps(
+        {
+            "class_path": "lightning.pytorch.loggers.CSVLogger",
+            "init_args": {"save_dir": "runs", "name": "diffusion_policy_v1"},
+        }
+    )
     argv = ["fit", "--config", str(ROOT / BASELINES["diffusion_policy"].config),
             "--data.init_args.root", str(data), "--data.init_args.batch_size", "4",
             "--trainer.max_epochs", "1", "--trainer.limit_train_batches", "2",
