@@ -54,10 +54,10 @@ def test_rows_are_in_seed_order_so_intervals_match_the_runs_summary(tmp_path):
     # a kept record whose bootstrap intervals differ in file-name order (10 before 2)
     run = ROOT / "results" / "maze_v2" / "tactic"
     rows = mod.load_rows(run)["tactic"]
-    assert [r["seed"] for r in rows] == list(range(30))
+    assert [r["seed"] for r in rows] == list(range(60))
     want = json.loads((run / "results.json").read_text())["controllers"]["tactic"]
     got = summarize(rows)
-    assert got["sr_ci95"] == pytest.approx(want["sr_ci95"])  # [66.7, 93.3], not [63.3, 93.3]
+    assert got["sr_ci95"] == pytest.approx(want["sr_ci95"])  # in seed order, as the run summarised
     assert got["fv_ci95"] == pytest.approx(want["fv_ci95"])
     # the same folder twice would count every episode twice: refused
     with pytest.raises(ValueError, match="named twice"):
