@@ -113,6 +113,18 @@ def test_demo_runs_the_full_controller_on_shipped_checkpoints(tmp_path, capsys):
     assert (out / "tactic_seed1000.mp4").stat().st_size > 1000
 
 
+def test_eval_seeds_runs_exactly_the_named_seeds(tmp_path, capsys):
+    out = tmp_path / "run"
+    base = ["eval", "--task", "maze", "--controller", "joint-p", "--max-steps", "3"]
+    assert main([*base, "--seeds", "7", "2", "7", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["seeds"] == [7, 2] and res["controllers"]["joint-p"]["episodes"] == 2
+    assert sorted(f.stem for f in (out / "episodes" / "joint-p").glob("*.json")) == ["2", "7"]
+    with pytest.raises(SystemExit):  # the two ways of naming seeds do not mix
+        main([*base, "--seeds", "1", "--episodes", "2", "--out", str(tmp_path / "x")])
+    assert "without --seed and --episodes" in capsys.readouterr().err
+
+
 def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
     out = tmp_path / "suite"
     assert (

@@ -60,9 +60,21 @@ def _parser(controllers: list[str], suites: list[str]) -> VerbParser:
         help="run every variant of a study (overrides --controller) and write report.md "
         "with one table per paper table",
     )
-    p.add_argument("--episodes", type=positive_int, default=20)
+    p.add_argument("--episodes", type=positive_int, default=None, help="episodes (default 20)")
     p.add_argument(
-        "--seed", type=nonnegative_int, default=0, help="first seed; episodes use seed..seed+n-1"
+        "--seed",
+        type=nonnegative_int,
+        default=None,
+        help="first seed (default 0); episodes use seed..seed+n-1",
+    )
+    p.add_argument(
+        "--seeds",
+        type=nonnegative_int,
+        nargs="+",
+        default=None,
+        metavar="S",
+        help="these seeds instead of --seed/--episodes (e.g. rerun the seeds two controllers "
+        "disagree on); each once, in the order given",
     )
     p.add_argument("--out", default="runs/eval", help="run folder (created; resumable)")
     p.add_argument(
@@ -137,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         p.error(f"--out {out} is a file, not a folder")
+    if args.seeds and (args.seed is not None or args.episodes is not None):
+        p.error("--seeds names the episodes itself: give it without --seed and --episodes")
+    args.seed = 0 if args.seed is None else args.seed
+    args.episodes = 20 if args.episodes is None else args.episodes
     if args.suite:
         runs = suite_runs(args.suite, base_task=args.task)
     else:
@@ -208,7 +224,11 @@ def _run(p: VerbParser, args, argv, runs, ckpts: dict) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    seeds = list(range(args.seed, args.seed + args.episodes))
+    seeds = (
+        list(dict.fromkeys(args.seeds))
+        if args.seeds
+        else list(range(args.seed, args.seed + args.episodes))
+    )
     command = "tactic eval " + " ".join(argv if argv is not None else [])
     interrupted = None
     with stop_on_signals():
