@@ -38,10 +38,15 @@ def suite_tables(suite: str = "maze-ablations", base_task: str = "maze"):
 
 
 def load_rows(
-    run: Path | list[Path], seeds: tuple[int, int] | None = None, only: list[str] | None = None
+    run: Path | list[Path],
+    seeds: tuple[int, int] | None = None,
+    only: list[str] | None = None,
+    base_task: str = "maze",
 ) -> dict[str, list[dict]]:
     """Episode rows per variant label from one or more run folders; ``seeds`` (first, last)
-    and ``only`` filter them."""
+    and ``only`` filter them. A variant's label is its episode folder's name, with
+    ``@<task>`` added when its records are of another task than ``base_task`` (a run of
+    ``tactic-k`` on ``maze-dynamic`` is ``tactic-k@maze-dynamic``, as in the suite's tables)."""
     rows: dict[str, list[dict]] = {}
     where: dict[str, Path] = {}
     folders = [run] if isinstance(run, Path) else list(run)
@@ -49,12 +54,15 @@ def load_rows(
         raise ValueError(f"a run folder is named twice in {[str(f) for f in folders]}")
     for folder in folders:
         for f in sorted((folder / "episodes").glob("*/*.json")):
+            r = json.loads(f.read_text())
             name = f.parent.name
+            task = r.get("task", base_task)
+            if task != base_task and "@" not in name:
+                name = f"{name}@{task}"
             if only is not None and name not in only:
                 continue
             if where.setdefault(name, folder) != folder:
                 raise ValueError(f"variant {name} is in both {where[name]} and {folder}")
-            r = json.loads(f.read_text())
             if seeds is None or seeds[0] <= r["seed"] <= seeds[1]:
                 rows.setdefault(name, []).append(r)
     # in seed order, as `tactic eval` summarises them (the bootstrap intervals depend on the
@@ -104,10 +112,10 @@ def tables(
                 f"[{flo:.1f}, {fhi:.1f}] | {_fmt(s['jerk_mean'], s['jerk_std'])} | {ref} |"
             )
         out.append("")
-        # paired against the table's last row (the method) on the base task only
+        # paired against the table's last row (the method), on the table's own task
         base = labels[-1]
         others = [n for n in paper if n != base and n in rows]
-        if base in rows and others and "@" not in base:
+        if base in rows and others:
             out.append(f"Paired by seed against `{base}` (variant minus {base}, 95% bootstrap):")
             out.append("")
             out += [paired_line(name, rows[name], rows[base]) for name in others]

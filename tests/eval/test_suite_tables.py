@@ -78,3 +78,15 @@ def test_figure_title_names_the_one_run_folder(tmp_path, monkeypatch):
     mod.figure([run], tmp_path / "a.png")
     mod.figure([run, tmp_path / "other"], tmp_path / "b.png")
     assert titles[0].startswith("suite30:") and titles[1].startswith(f"{tmp_path.name}:")
+
+
+def test_a_run_on_another_task_is_labelled_with_it(tmp_path):
+    mod = _module()
+    a, b = tmp_path / "a", tmp_path / "tactic-k@maze-dynamic"
+    _write(a, "tactic-k", 0, True, fv=1, fv_all=1)
+    _write(b, "tactic-k", 0, False, fv=5, fv_all=5)
+    for f in (b / "episodes" / "tactic-k").glob("*.json"):  # a record of the dynamic Maze
+        f.write_text(f.read_text().replace('"task": "maze"', '"task": "maze-dynamic"'))
+    rows = mod.load_rows([a, b])  # not "tactic-k in both folders"
+    assert sorted(rows) == ["tactic-k", "tactic-k@maze-dynamic"]
+    assert rows["tactic-k@maze-dynamic"][0]["fv"] == 5
