@@ -80,11 +80,12 @@ def tables(
     seeds: tuple[int, int] | None = None,
     only: list[str] | None = None,
     suite: str = "maze-ablations",
+    base_task: str = "maze",
 ) -> str:
-    rows = load_rows(run, seeds, only)
+    rows = load_rows(run, seeds, only, base_task)
     summary = {k: summarize(v) for k, v in rows.items()}
     out = []
-    for table, labels in suite_tables(suite):
+    for table, labels in suite_tables(suite, base_task):
         named = zip(labels, table.controllers, strict=True)
         paper = {lab: table.paper.get(c, {}) for lab, c in named}
         if only is not None:
@@ -135,7 +136,9 @@ def tables(
             )
     if episodes and only is None:
         short = {k: episodes - len(v) for k, v in rows.items() if len(v) < episodes}
-        expected = dict.fromkeys(lab for _, labels in suite_tables(suite) for lab in labels)
+        expected = dict.fromkeys(
+            lab for _, labels in suite_tables(suite, base_task) for lab in labels
+        )
         missing = [k for k in expected if k not in rows]
         if short or missing:
             out += [
@@ -154,6 +157,7 @@ def figure(
     out: Path,
     seeds: tuple[int, int] | None = None,
     suite: str = "maze-ablations",
+    base_task: str = "maze",
 ) -> Path:
     """Bar chart: SR (bootstrap 95% interval) and mean FV (95% interval) per variant."""
     import matplotlib
@@ -163,8 +167,8 @@ def figure(
 
     from tactic.viz import save_figure
 
-    rows = load_rows(run, seeds)
-    labels = (lab for _, labs in suite_tables(suite) for lab in labs)
+    rows = load_rows(run, seeds, base_task=base_task)
+    labels = (lab for _, labs in suite_tables(suite, base_task) for lab in labs)
     order = [n for n in dict.fromkeys(labels) if n in rows]
     summ = [summarize(rows[n]) for n in order]
     x = np.arange(len(order))
@@ -197,11 +201,12 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs=2, default=None, help="first and last seed to use")
     p.add_argument("--only", nargs="+", default=None, help="these variants only")
     p.add_argument("--suite", default="maze-ablations", help="the registered suite's tables")
+    p.add_argument("--task", default="maze", help="the suite's base task (as `tactic eval --task`)")
     a = p.parse_args()
     seeds = tuple(a.seeds) if a.seeds else None
-    text = tables(a.run, a.episodes, seeds, a.only, a.suite)
+    text = tables(a.run, a.episodes, seeds, a.only, a.suite, a.task)
     if a.figure:
-        figure(a.run, a.figure, seeds, a.suite)
+        figure(a.run, a.figure, seeds, a.suite, a.task)
     if a.out:
         a.out.write_text(text)
     print(text)

@@ -161,10 +161,10 @@ def test_eval_suite_writes_a_report_per_paper_table(tmp_path):
     spec = importlib.util.spec_from_file_location("suite_tables", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    md = mod.tables(out, episodes=2)
+    md = mod.tables(out, episodes=2, base_task="maze-v0")
     assert md.count("### ") == 7 and "| tactic-notac | 1 |" in md and "87.2" in md
     assert "Missing: " in md and "tactic (1 episodes)" in md
-    assert mod.figure(out, tmp_path / "suite.png").stat().st_size > 1000
+    assert mod.figure(out, tmp_path / "suite.png", base_task="maze-v0").stat().st_size > 1000
     for name in (
         "tactic-l",
         "tactic-k",
