@@ -224,8 +224,9 @@ def suite_report(
         have = {n: summary[n] for n in labels if n in summary}
         if have:
             lines += [markdown_table(have), ""]
-            if person_table(have):  # a task with a person: the wipe and the forces on them
-                lines += [person_table(have), ""]
+            person = person_table(have)  # a task with a person: the wipe, the forces on them
+            if person:
+                lines += [person, ""]
             shares = link_share_table(have)
             if shares:
                 lines += [
