@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(episodes[-1]), flush=True)
     env.close()
     res = {
-        "command": "python scripts/c_goal_phases.py " + " ".join(argv or __import__("sys").argv[1:]),
+        "command": "python scripts/c_goal_phases.py " + " ".join(argv or sys.argv[1:]),
         "controller": a.controller,
         "task": a.task,
         "episodes": episodes,
