@@ -13,7 +13,8 @@ simulator, and writes per state:
 - ``rho_goal_ee``: Spearman of c_goal with the kinematic position term over all N candidates
   (do the learned and the kinematic goal terms agree on the ranking?);
 - ``rho_goal_true``, ``rho_ee_true``: Spearman of each with the replayed goal distance after H
-  steps.
+  steps; ``rho_value_true`` and ``rho_total_true`` the same for the terminal value term and
+  the planner's whole J (NaN where the planner has no value).
 
 Then it summarises them by phase (the end effector near the goal, within ``--near`` m, or
 farther) and plots the distance over the episode with the states c_goal decides marked.
@@ -55,6 +56,10 @@ def state_rows(ep, outcomes, mppi, env_goal) -> list[dict]:
                 "rho_goal_ee": spearman(goal, ee),
                 "rho_goal_true": spearman(goal[idx], o["goal_dist"]),
                 "rho_ee_true": spearman(ee[idx], o["goal_dist"]),
+                "rho_value_true": spearman(sc["full/value"].double().numpy()[idx], o["goal_dist"])
+                if "full/value" in sc
+                else float("nan"),
+                "rho_total_true": spearman(sc["full/total"].double().numpy()[idx], o["goal_dist"]),
             }
         )
     return rows
@@ -75,7 +80,8 @@ def summarise(rows: list[dict], near: float) -> dict:
             "states": len(sel),
             "decides": {t: dec.count(t) / len(sel) for t in sorted(set(dec))},
             **{k: summarize([r[k] for r in sel])
-               for k in ("tv_goal", "tv_ee_pos", "rho_goal_ee", "rho_goal_true", "rho_ee_true")},
+               for k in ("tv_goal", "tv_ee_pos", "rho_goal_ee", "rho_goal_true", "rho_ee_true",
+                         "rho_value_true", "rho_total_true")},
         }  # fmt: skip
     return out
 

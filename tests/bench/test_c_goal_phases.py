@@ -41,6 +41,8 @@ def test_rows_and_phases_follow_the_constructed_rankings():
     assert [r["rho_goal_ee"] for r in rows] == pytest.approx([1.0, -1.0, -1.0])
     assert [r["rho_goal_true"] for r in rows] == pytest.approx([1.0, -1.0, -1.0])
     assert all(r["rho_ee_true"] == pytest.approx(1.0) for r in rows)
+    assert [r["rho_total_true"] for r in rows] == pytest.approx([1.0, -1.0, -1.0])  # 6x / -4x ee
+    assert all(r["rho_value_true"] != r["rho_value_true"] for r in rows)  # no value: NaN
     assert all(r["decides"] == "goal" for r in rows)  # c_goal is 5x the kinematic term
     ph = mod.summarise(rows, near=0.15)
     assert ph["near"]["states"] == 2 and ph["far"]["states"] == 1 and ph["all"]["states"] == 3
