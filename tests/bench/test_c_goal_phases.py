@@ -1,23 +1,16 @@
 """scripts/c_goal_phases.py: per-state rows and their phase summary on states whose answers
 are known by construction (the script's closed loop itself is the gates' record_states)."""
 
-import importlib.util
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[2]
+from tactic.testing.scripts import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "c_goal_phases", ROOT / "scripts" / "c_goal_phases.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("c_goal_phases")
 
 
 def _state(step, goal_sign, n=40):

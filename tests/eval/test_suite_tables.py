@@ -1,21 +1,17 @@
 """scripts/suite_tables.py over several run folders: merged by variant, never counted twice."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
+from tactic.testing.scripts import load_script
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "suite_tables", ROOT / "scripts" / "suite_tables.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("suite_tables")
 
 
 def _write(run: Path, controller: str, seed: int, success: bool, fv: int, fv_all: int) -> None:
